@@ -174,7 +174,7 @@ class TetReconstruction:
     point_tets: np.ndarray
     point_bary: np.ndarray
 
-    def weights(self, handles: np.ndarray, tol: float = 1e-8, max_iter: int = 100) -> np.ndarray:
+    def weights(self, handles: np.ndarray, tol: float = 1e-5, max_iter: int = 100) -> np.ndarray:
         """BBW weights [n, h] on the input points for handles given as point indices.
 
         Each handle becomes its nearest tet vertex (see `handle_vertices`). Only the connected

@@ -46,12 +46,12 @@ class SolverSettings:
     """Settings of A = L M^-1 L + eps I and of the BBW solve, shared by every method.
 
     eps is relative to the mean diagonal of L M^-1 L (see `energy_matrix`). tol is the BBW
-    KKT tolerance in weight units: 1e-6 moves weights by at most about 1e-3 from 1e-8 on
-    2k-point bodies (Weight L1 x100 by about 1e-3) and solves about a third faster.
+    tolerance in weight units (see `pipelines.bbw.solve_bbw`): 1e-5 leaves weights about
+    1e-4 from igl.bbw's on a 4k-vertex body.
     """
 
     eps: float = 1e-8
-    tol: float = 1e-6
+    tol: float = 1e-5
     max_iter: int = 100
 
 

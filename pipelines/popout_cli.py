@@ -132,7 +132,7 @@ def _add_solver_options(parser: argparse.ArgumentParser) -> None:
                         help="ridge of A = L M^-1 L + eps d I, relative to the mean diagonal d "
                         f"of L M^-1 L (default {defaults.eps:g})")
     parser.add_argument("--bbw-tol", type=float, default=defaults.tol,
-                        help=f"BBW KKT tolerance in weight units (default {defaults.tol:g})")
+                        help=f"BBW tolerance in weight units (default {defaults.tol:g})")
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from pipelines.bbw import bbw_weights, solve_bbw
+from pipelines.bbw import BBWConvergenceError, bbw_weights, solve_bbw
 from pipelines.handles import farthest_point_handles
 from tests.tetmesh import biharmonic_energy, capsule_tets
 
@@ -56,21 +56,26 @@ def test_weights_are_bounded_partition_of_unity_and_interpolate(problem) -> None
 
 def test_raw_solution_reports_convergence(problem) -> None:
     A, handles = problem
-    solution = solve_bbw(A, handles, tol=1e-8)
-    assert solution.rounds.shape == (HANDLES,) and solution.rounds.min() >= 1
-    assert solution.cg_iterations > 0
-    converged = ~solution.fallback
-    assert np.all(solution.residual[converged] <= 1e-8)
+    solution = solve_bbw(A, handles, tol=1e-6)
+    assert solution.iterations.shape == (HANDLES,) and solution.iterations.min() >= 2
+    assert np.all(solution.residual <= 1e-6)
     # Raw weights are not normalized: some rows sum to more than one.
     assert solution.weights.sum(axis=1).max() > 1 + 1e-6
 
 
-def test_interior_point_fallback_gives_the_same_weights(problem, igl_weights: np.ndarray) -> None:
+def test_tolerance_bounds_the_distance_to_a_tighter_solve(problem) -> None:
     A, handles = problem
-    solution = solve_bbw(A, handles, max_iter=1)
-    assert solution.fallback.all()
-    weights = solution.weights / solution.weights.sum(axis=1, keepdims=True)
-    assert np.abs(weights - igl_weights).max() <= 1e-3
+    loose = solve_bbw(A, handles, tol=1e-4).weights
+    tight = solve_bbw(A, handles, tol=1e-8).weights
+    assert 0 < np.abs(loose - tight).max() <= 1e-3
+    assert solve_bbw(A, handles, tol=1e-4).iterations.sum() < solve_bbw(
+        A, handles, tol=1e-8).iterations.sum()
+
+
+def test_step_budget_exhaustion_is_an_error(problem) -> None:
+    A, handles = problem
+    with pytest.raises(BBWConvergenceError, match="did not converge in 2"):
+        solve_bbw(A, handles, max_iter=2)
 
 
 def test_scaling_the_energy_does_not_change_the_weights(problem) -> None:
@@ -95,3 +100,9 @@ def test_a_part_without_handle_is_reported() -> None:
     L = sp.block_diag([path, path]).tocsr()
     with pytest.raises(ValueError, match="contain no handle"):
         bbw_weights((L @ L).tocsr(), np.array([0, 1]))
+
+
+def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
+    # Connected, positive semi-definite, but of rank one: no unique minimizer.
+    with pytest.raises(ValueError, match="not positive definite"):
+        bbw_weights(sp.csr_matrix(np.ones((4, 4))), np.array([0]))

@@ -3,7 +3,7 @@
 Both solve the same per-handle QPs (A = L M^-1 L, cotangent L, barycentric M) in the same run,
 so the ratio is meaningful on a shared, noisy machine. Prints both times, the ratio, the largest
 difference of the row-normalized weights, libigl's own largest bound violation (its active set
-can stop at its iteration cap without converging), and how our handles converged. With
+can stop at its iteration cap without converging), and our interior-point steps per handle. With
 --tight-reference it also compares both against Clarabel run to a 1e-12 gap (slow), since
 igl.bbw is not exact on sliver-rich meshes.
 
@@ -128,9 +128,8 @@ def run(shape: str, handle_count: int, seed: int, tight: bool) -> None:
     print(f"  ratio          {igl_seconds / ours_seconds:8.2f} x")
     print(f"  max |dw| after normalization: {difference:.2e}")
     print(f"  igl.bbw largest bound violation: {igl_violation:.2e}")
-    print(f"  active-set rounds per handle: {ours.rounds.tolist()}, "
-          f"CG iterations {ours.cg_iterations}, interior-point fallback on "
-          f"{int(ours.fallback.sum())} of {handle_count} handles")
+    print(f"  interior-point steps per handle: {ours.iterations.tolist()} "
+          f"(total {int(ours.iterations.sum())})")
     if tight:
         exact = normalized(tight_reference(A, handles))
         ours_off = np.abs(normalized(ours.weights) - exact).max()
