@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
+from datagen.pairs import knn_pairs
 from pipelines.model import LaplacianNet, ModelConfig
 from pipelines.train import load_checkpoint
 
@@ -29,23 +29,6 @@ def load_model(checkpoint: Path, device: torch.device | str = "cpu") -> tuple[La
         first = str(exc).splitlines()[1].strip() if "\n" in str(exc) else str(exc)
         raise ValueError(f"{checkpoint}: weights do not fit its model config ({first})") from exc
     return model.to(device).eval(), config
-
-
-def knn_pairs(points: np.ndarray, k: int) -> np.ndarray:
-    """[n, k] indices of each point's k nearest other points, nearest first (the KPS pairs).
-
-    Queries k + 1 neighbours and drops the point itself, or the farthest one where a duplicate
-    position hid it, the same definition the supervision shards use.
-    """
-    n = len(points)
-    if n <= k:
-        raise ValueError(f"need more than k={k} points, got {n}")
-    _, neighbours = cKDTree(points).query(points, k=k + 1)
-    is_self = neighbours == np.arange(n)[:, None]
-    drop = np.where(is_self.any(axis=1), is_self.argmax(axis=1), k)
-    keep = np.ones_like(neighbours, dtype=bool)
-    keep[np.arange(n), drop] = False
-    return neighbours[keep].reshape(n, k)
 
 
 @torch.no_grad()

@@ -9,6 +9,7 @@ import pytest
 import torch
 from scipy.spatial import cKDTree
 
+from datagen.pairs import knn_pairs
 from pipelines.configs import preset
 from pipelines.data import SupervisionStream
 from pipelines.losses import LossWeights, laplacian_loss
@@ -21,7 +22,7 @@ from pipelines.model import (
     unordered_pairs,
 )
 from pipelines.pointtransformer import farthest_point_sampling, knn, plan_levels
-from pipelines.predict import knn_pairs, predict_pairs
+from pipelines.predict import predict_pairs
 
 TINY = ModelConfig(channels=(16, 16, 32), blocks=(1, 1, 1), share=4, head_widths=(32, 32),
                    dropout=0.2)

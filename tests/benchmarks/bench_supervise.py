@@ -3,7 +3,8 @@
 Prints per-step wall time per mesh (load, normalize, tetrahedralize, operators, pairs, write),
 the share of wall time spent outside the tetrahedralizer (target < 5%), and the KNN label step
 against a re-implementation of the reference algorithm (per point a full distance row and a
-Python sort, as the paper's public code does) on the same 4096 points (target >= 300x).
+Python sort, as the paper's public code does) on the same 4096 points (target >= 300x; ours is
+the median of --repeats calls).
 
     .venv/bin/python tests/benchmarks/bench_supervise.py [--bodies 3] [--quality default]
 """
@@ -101,6 +102,8 @@ def main() -> None:
     parser.add_argument("--quality", default="default", choices=sorted(PRESETS))
     parser.add_argument("--k", type=int, default=32)
     parser.add_argument("--points", type=int, default=4096)
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="calls of ours in the label step; the median is compared")
     parser.add_argument("--labels-only", action="store_true",
                         help="skip the per-step timing; only the label step vs the reference")
     args = parser.parse_args()
@@ -120,14 +123,21 @@ def main() -> None:
                                                min(args.points, len(tet.vertices)), replace=False)
         pick.sort()
         points, L = tet.vertices[pick], ops.L[pick][:, pick].tocsr()
-        start = time.perf_counter()
-        ours = pair_labels(points, L, args.k)
-        ours_s = time.perf_counter() - start
+        # A single call of ours lasts tens of milliseconds, so one moment of load from another
+        # process on a shared machine can double it, while the reference's seconds average
+        # the load out: take the median of several calls (the first is printed too).
+        runs = []
+        for _ in range(args.repeats):
+            start = time.perf_counter()
+            ours = pair_labels(points, L, args.k)
+            runs.append(time.perf_counter() - start)
+        ours_s = float(np.median(runs))
         start = time.perf_counter()
         ref_knn, ref_labels = reference_labels(points, L, args.k)
         ref_s = time.perf_counter() - start
         same = np.array_equal(np.sort(ours.knn, axis=1), np.sort(np.array(ref_knn), axis=1))
-        print(f"label step on {len(points)} points, k {args.k}: ours {ours_s * 1000:.1f} ms, "
+        print(f"label step on {len(points)} points, k {args.k}: ours {ours_s * 1000:.1f} ms "
+              f"(median of {len(runs)}; first call {runs[0] * 1000:.1f} ms), "
               f"reference {ref_s:.2f} s, ratio {ref_s / ours_s:.0f}x (target >= 300x); "
               f"same pairs: {same}, same labels: "
               f"{np.allclose(np.sort(ours.L, axis=1), np.sort(np.array(ref_labels), axis=1))}")
