@@ -26,6 +26,8 @@ AREA_SAMPLES = 3
 VISIBILITY_GRID = 5
 MAX_PLACEMENT_TRIES = 200
 MAX_LIGHTS = 8
+# Point emitters of MAX_LIGHTS area lights: what the rasterizer's shader has room for.
+MAX_EMITTERS = MAX_LIGHTS * AREA_SAMPLES**2
 # Real SH basis constants of order 2 (Ramamoorthi and Hanrahan 2001) and the clamped-cosine
 # convolution weights per band that turn radiance coefficients into irradiance.
 SH_CONSTANTS = np.array([0.282095, 0.488603, 0.488603, 0.488603, 1.092548, 1.092548, 0.315392,
@@ -234,28 +236,66 @@ def sample_lights(rng: np.random.Generator, center: np.ndarray, radius: float, c
     return lights, sample_environment(rng, ranges)
 
 
-def _lambert(normals: np.ndarray, toward: np.ndarray) -> np.ndarray:
-    return np.clip(np.einsum("ij,ij->i", normals, toward), 0.0, None)
+@dataclass(frozen=True, eq=False)
+class Emitters:
+    """Lights as the light model evaluates them. Directional: the unit direction toward each
+    light and its irradiance per channel. Point emitters (point lights, and the cells of each
+    area light's AREA_SAMPLES x AREA_SAMPLES grid): position, radiant intensity per channel
+    (W/sr; an area cell's share of the light), and for area cells (`oriented` 1) the emitter's
+    normal, whose cosine also weights the cell."""
+
+    directional_toward: np.ndarray
+    directional_rgb: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    oriented: np.ndarray
+    rgb: np.ndarray
+
+
+def emitters(lights: list[Light]) -> Emitters:
+    """The directional lights and point emitters of `lights`."""
+    directional = [light for light in lights if light.kind == "directional"]
+    positions, normals, oriented, rgb = [], [], [], []
+    for light in lights:
+        if light.kind == "point":
+            positions.append(light.position[None])
+            normals.append(np.zeros((1, 3)))
+            oriented.append([0.0])
+            rgb.append(light.intensity * light.colour[None])
+        elif light.kind == "area":
+            cells = light.grid(AREA_SAMPLES)
+            positions.append(cells)
+            normals.append(np.broadcast_to(light.direction, cells.shape))
+            oriented.append(np.ones(len(cells)))
+            rgb.append(np.broadcast_to(light.intensity * light.area / len(cells) * light.colour,
+                                       cells.shape))
+    return Emitters(
+        directional_toward=np.array([-light.direction for light in directional]).reshape(-1, 3),
+        directional_rgb=np.array([light.intensity * light.colour
+                                  for light in directional]).reshape(-1, 3),
+        positions=np.concatenate(positions) if positions else np.zeros((0, 3)),
+        normals=np.concatenate(normals) if normals else np.zeros((0, 3)),
+        oriented=np.concatenate(oriented) if oriented else np.zeros(0),
+        rgb=np.concatenate(rgb) if rgb else np.zeros((0, 3)),
+    )
 
 
 def irradiance(points: np.ndarray, normals: np.ndarray, lights: list[Light],
                environment: Environment) -> np.ndarray:
     """Unshadowed irradiance (n, 3) at world points with unit normals: the rasterizer's light
-    model (a diffuse surface reflects albedo / pi times this)."""
+    model, which its shader evaluates per pixel (a diffuse surface reflects albedo / pi times
+    this)."""
     total = environment.irradiance(normals)
-    for light in lights:
-        if light.kind == "directional":
-            cosine = np.clip(normals @ -light.direction, 0.0, None)
-            total += np.outer(cosine * light.intensity, light.colour)
-            continue
-        emitters = light.grid(AREA_SAMPLES) if light.kind == "area" else light.position[None]
-        for emitter in emitters:
-            offset = emitter - points
-            distance2 = np.einsum("ij,ij->i", offset, offset)
-            toward = offset / np.sqrt(distance2)[:, None]
-            strength = light.intensity / distance2 * _lambert(normals, toward)
-            if light.kind == "area":
-                strength *= light.area / len(emitters) * np.clip(-toward @ light.direction,
-                                                                 0.0, None)
-            total += np.outer(strength, light.colour)
+    sources = emitters(lights)
+    for toward, rgb in zip(sources.directional_toward, sources.directional_rgb, strict=True):
+        total += np.outer(np.clip(normals @ toward, 0.0, None), rgb)
+    for position, normal, oriented, rgb in zip(sources.positions, sources.normals,
+                                               sources.oriented, sources.rgb, strict=True):
+        offset = position - points
+        distance2 = np.einsum("ij,ij->i", offset, offset)
+        toward = offset / np.sqrt(distance2)[:, None]
+        strength = np.clip(np.einsum("ij,ij->i", normals, toward), 0.0, None) / distance2
+        if oriented:
+            strength *= np.clip(-toward @ normal, 0.0, None)
+        total += np.outer(strength, rgb)
     return total

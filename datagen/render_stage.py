@@ -105,7 +105,9 @@ def png_bytes(pixels: np.ndarray) -> bytes:
 
 def encode_normals(normals: np.ndarray) -> np.ndarray:
     """Unit normals (H, W, 3) as 8-bit (n + 1) / 2; the zero vector becomes mid-grey."""
-    return np.round((normals + 1.0) * 127.5).astype(np.uint8)
+    scaled = normals + 1.0
+    scaled *= 127.5
+    return np.round(scaled, out=scaled).astype(np.uint8)
 
 
 def decode_normals(pixels: np.ndarray) -> np.ndarray:

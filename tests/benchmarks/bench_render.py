@@ -9,6 +9,7 @@ The machine is shared, so the ratios are the figures to compare across runs.
 Targets: raster >= 20 img/s; path traced at 16 spp <= 1 s per image.
 
     .venv/bin/python tests/benchmarks/bench_render.py [--views 24] [--size 512]
+        [--backends pyrender mitsuba]
 """
 
 from __future__ import annotations
@@ -30,6 +31,10 @@ from datagen.render_stage import RenderJob, process_render, render_stage
 from datagen.renderer import RenderMesh, RenderSettings, make_backend
 from datagen.runner import InputItem, hash_file, write_shard
 
+# Reference renderers are kept: deleting one terminates the EGL display, and with it the
+# context of every renderer in the process.
+REFERENCE_RENDERERS: list = []
+
 
 def body(folder: Path) -> Path:
     """One anny body (topology anny-noeyes-notongue) written by the characters stage."""
@@ -47,18 +52,30 @@ def timed(function, repeats: int) -> float:
 
 
 def pyrender_reference(mesh: RenderMesh, size: int, repeats: int) -> float:
-    """One bare unlit pyrender pass of the mesh: the floor any rasterized view pays."""
+    """One bare unlit pyrender pass of the mesh (flat vertex colours, both faces, colour and
+    depth read back): the floor the rasterizer paid per pass before it drew with its own
+    shaders, and the reference its figures are given against."""
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+    if not hasattr(np, "infty"):
+        np.infty = np.inf  # pyrender 0.1.45 still uses np.infty, which NumPy 2 removed
     import pyrender
-
-    from datagen import raster
 
     camera = sample_cameras(np.random.default_rng(0), *bounding_sphere(mesh.vertices), 1, size,
                             size, CameraRanges(projection="perspective"))[0]
+    (fx, _, cx), (_, fy, cy), _ = camera.K
+    primitive = pyrender.Primitive(
+        positions=mesh.vertices.astype(np.float32), indices=mesh.faces.astype(np.uint32),
+        color_0=mesh.material.vertex_colors.astype(np.float32),
+        material=pyrender.MetallicRoughnessMaterial(doubleSided=True))
     scene = pyrender.Scene()
-    scene.add(raster._albedo_mesh(mesh))
-    scene.add(raster._gl_camera(camera), pose=camera.camera_to_world @ raster.CV_TO_GL)
+    scene.add(pyrender.Mesh([primitive]))
+    scene.add(pyrender.IntrinsicsCamera(fx, fy, cx + 0.5, cy + 0.5, camera.near, camera.far),
+              pose=camera.camera_to_world @ np.diag([1.0, -1.0, -1.0, 1.0]))
     renderer = pyrender.OffscreenRenderer(size, size)
-    return timed(lambda: renderer.render(scene, raster.FLAGS), repeats)
+    REFERENCE_RENDERERS.append(renderer)
+    flags = (pyrender.RenderFlags.FLAT | pyrender.RenderFlags.RGBA
+             | pyrender.RenderFlags.SKIP_CULL_FACES)
+    return timed(lambda: renderer.render(scene, flags), repeats)
 
 
 def mitsuba_reference(mesh: RenderMesh, size: int, spp: int, repeats: int) -> float:
@@ -124,6 +141,8 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=24, help="timed views per back end")
     parser.add_argument("--size", type=int, default=512)
     parser.add_argument("--spp", type=int, default=16)
+    parser.add_argument("--backends", nargs="+", choices=("pyrender", "mitsuba"),
+                        default=["pyrender", "mitsuba"], help="back ends to measure")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
@@ -134,11 +153,15 @@ def main() -> None:
         print(f"anny body: {len(mesh.vertices)} vertices, {len(mesh.faces)} faces; "
               f"{args.size}x{args.size}; load average {os.getloadavg()[0]:.2f} on "
               f"{os.cpu_count()} cores")
-        references = {"pyrender": pyrender_reference(mesh, args.size, args.views),
-                      "mitsuba": mitsuba_reference(mesh, args.size, args.spp,
-                                                   max(3, args.views // 4))}
+        references = {
+            "pyrender": lambda: pyrender_reference(mesh, args.size, args.views),
+            "mitsuba": lambda: mitsuba_reference(mesh, args.size, args.spp,
+                                                 max(3, args.views // 4)),
+        }
         targets = {"pyrender": "raster >= 20 img/s", "mitsuba": "<= 1 s per image"}
-        for name, views in (("pyrender", args.views), ("mitsuba", max(4, args.views // 3))):
+        counts = {"pyrender": args.views, "mitsuba": max(4, args.views // 3)}
+        for name in args.backends:
+            views, reference = counts[name], references[name]()
             alone = backend_seconds(name, mesh, args.size, views, args.spp)
             per_view, view_bytes, sample_bytes = stage_figures(path, name, args.size, views,
                                                                args.spp, scratch)
@@ -147,9 +170,9 @@ def main() -> None:
             print(f"\n{name}: {detail}")
             print(f"  back end alone : {1 / alone:6.2f} img/s ({alone * 1000:7.1f} ms/img), "
                   f"target {targets[name]}: {'met' if met else 'missed'}")
-            print(f"  bare reference : {1 / references[name]:6.2f} img/s "
-                  f"({references[name] * 1000:7.1f} ms); back end / reference = "
-                  f"{alone / references[name]:.2f}x")
+            print(f"  bare reference : {1 / reference:6.2f} img/s "
+                  f"({reference * 1000:7.1f} ms); back end / reference = "
+                  f"{alone / reference:.2f}x")
             print(f"  whole stage    : {1 / per_view:6.2f} views/s ({per_view * 1000:7.1f} ms/view,"
                   f" with PNG encoding and per-mesh samples)")
             print(f"  Parquet        : {view_bytes / 1024:7.1f} KiB per view (render shard, "
