@@ -166,6 +166,11 @@ class _Program:
         return self.locations[name]
 
 
+def _colour_attachments(count: int) -> list[int]:
+    """The first `count` colour attachment points of a framebuffer."""
+    return [GL.GL_COLOR_ATTACHMENT0 + i for i in range(count)]
+
+
 def _check_framebuffer(name: str) -> None:
     status = GL.glCheckFramebufferStatus(GL.GL_FRAMEBUFFER)
     if status != GL.GL_FRAMEBUFFER_COMPLETE:
@@ -189,11 +194,9 @@ class _Targets:
         geometry = int(GL.glGenFramebuffers(1))
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, geometry)
         formats = (*GEOMETRY_TARGETS, GL.GL_DEPTH_COMPONENT32F)
-        attachments = [GL.GL_COLOR_ATTACHMENT0 + i for i in range(len(GEOMETRY_TARGETS))]
+        attachments = [*_colour_attachments(len(GEOMETRY_TARGETS)), GL.GL_DEPTH_ATTACHMENT]
         textures = [int(t) for t in GL.glGenTextures(len(formats))]
-        for texture, internal, attachment in zip(textures, formats,
-                                                 [*attachments, GL.GL_DEPTH_ATTACHMENT],
-                                                 strict=True):
+        for texture, internal, attachment in zip(textures, formats, attachments, strict=True):
             GL.glBindTexture(GL.GL_TEXTURE_2D_MULTISAMPLE, texture)
             GL.glTexImage2DMultisample(GL.GL_TEXTURE_2D_MULTISAMPLE, SAMPLES, internal, width,
                                        height, GL.GL_TRUE)
@@ -203,10 +206,9 @@ class _Targets:
         resolved = int(GL.glGenFramebuffers(1))
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, resolved)
         formats = (*(target[0] for target in RESOLVE_TARGETS), GL.GL_DEPTH_COMPONENT16)
-        attachments = [GL.GL_COLOR_ATTACHMENT0 + i for i in range(len(RESOLVE_TARGETS))]
+        attachments = [*_colour_attachments(len(RESOLVE_TARGETS)), GL.GL_DEPTH_ATTACHMENT]
         renderbuffers = [int(r) for r in GL.glGenRenderbuffers(len(formats))]
-        for renderbuffer, internal, attachment in zip(renderbuffers, formats,
-                                                      [*attachments, GL.GL_DEPTH_ATTACHMENT],
+        for renderbuffer, internal, attachment in zip(renderbuffers, formats, attachments,
                                                       strict=True):
             GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, renderbuffer)
             GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, internal, width, height)
@@ -346,9 +348,9 @@ class RasterBackend:
         GL.glPixelStorei(GL.GL_PACK_ROW_LENGTH, camera.width)
         GL.glPixelStorei(GL.GL_PACK_SKIP_PIXELS, box[0])
         GL.glPixelStorei(GL.GL_PACK_SKIP_ROWS, box[1])
-        for index, ((_, layout, kind), out) in enumerate(zip(RESOLVE_TARGETS, outputs,
-                                                             strict=True)):
-            GL.glReadBuffer(GL.GL_COLOR_ATTACHMENT0 + index)
+        for attachment, (_, layout, kind), out in zip(
+                _colour_attachments(len(RESOLVE_TARGETS)), RESOLVE_TARGETS, outputs, strict=True):
+            GL.glReadBuffer(attachment)
             GL.glReadPixels(*box, layout, kind, out)
         rgb, alpha, normals, depth = outputs
         return RenderedView(rgb=rgb, alpha=alpha, depth=depth, normals=normals)
@@ -358,8 +360,7 @@ class RasterBackend:
         mesh, each costing llvmpipe a 4 x 4 block of fragments. Only depth is cleared: the
         resolve reads the colour targets at covered samples only."""
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, targets.geometry)
-        GL.glDrawBuffers(len(GEOMETRY_TARGETS),
-                         [GL.GL_COLOR_ATTACHMENT0 + i for i in range(len(GEOMETRY_TARGETS))])
+        GL.glDrawBuffers(len(GEOMETRY_TARGETS), _colour_attachments(len(GEOMETRY_TARGETS)))
         GL.glDisable(GL.GL_SCISSOR_TEST)  # a whole-buffer clear is llvmpipe's fast one
         GL.glDepthMask(GL.GL_TRUE)
         GL.glClearBufferfv(GL.GL_DEPTH, 0, (1.0,))
@@ -384,8 +385,7 @@ class RasterBackend:
         """Within the pixel box: mark the covered pixels in the mark depth buffer (zeroing the
         outputs), then shade only those."""
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, targets.resolved)
-        GL.glDrawBuffers(len(RESOLVE_TARGETS),
-                         [GL.GL_COLOR_ATTACHMENT0 + i for i in range(len(RESOLVE_TARGETS))])
+        GL.glDrawBuffers(len(RESOLVE_TARGETS), _colour_attachments(len(RESOLVE_TARGETS)))
         GL.glEnable(GL.GL_SCISSOR_TEST)
         GL.glScissor(*box)
         for unit, texture in enumerate(targets.textures):
