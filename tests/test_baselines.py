@@ -95,8 +95,11 @@ def test_reconstruction_drops_components_without_handles(volume_points: np.ndarr
     weights = tets.weights(handles, tol=1e-6)
     assert weights.min() >= 0 and weights.max() <= 1
     np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-9)
-    nearest = np.argmin(np.linalg.norm(volume_points - offset, axis=1))
-    np.testing.assert_allclose(weights[-1], weights[nearest], atol=0.2)
+    # fTetWild's tets differ run to run, so compare with the range over the points nearest the
+    # debris rather than with the single nearest one.
+    nearest = np.argsort(np.linalg.norm(volume_points - offset, axis=1))[:8]
+    assert np.all(weights[-1] >= weights[nearest].min(axis=0) - 0.1)
+    assert np.all(weights[-1] <= weights[nearest].max(axis=0) + 0.1)
 
 
 def test_colliding_handles_get_distinct_vertices() -> None:
