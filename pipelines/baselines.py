@@ -174,7 +174,8 @@ class TetReconstruction:
     point_tets: np.ndarray
     point_bary: np.ndarray
 
-    def weights(self, handles: np.ndarray, tol: float = 1e-5, max_iter: int = 100) -> np.ndarray:
+    def weights(self, handles: np.ndarray, tol: float = 1e-5, max_iter: int = 100,
+                workers: int | None = None) -> np.ndarray:
         """BBW weights [n, h] on the input points for handles given as point indices.
 
         Each handle becomes its nearest tet vertex (see `handle_vertices`). Only the connected
@@ -192,7 +193,7 @@ class TetReconstruction:
         local = np.cumsum(kept) - 1
         try:
             kept_weights = bbw_weights(self.energy[kept_ids][:, kept_ids], local[chosen], tol,
-                                       max_iter)
+                                       max_iter, workers)
         except (ValueError, BBWConvergenceError) as err:
             raise BaselineFailure(self.method, f"BBW failed on its tet mesh: {err}") from err
         vertex_weights = np.zeros((len(self.vertices), len(handles)))

@@ -13,15 +13,23 @@ by a primal-dual interior-point method (Mehrotra predictor-corrector). Active-se
 libigl uses, suit it badly: on tet meshes with slivers most of a weight's zero region is
 degenerate (the weight and its multiplier vanish together), so each active-set round flips
 thousands of bounds (measured on a 4k-vertex anny body: primal-dual active set cycles, projected
-Newton needs 20-60 factorizations per handle, and libigl stops at its iteration cap). The
-interior-point iteration needs about 20 steps whatever the shape. Every step of every handle
+Newton needs 20-60 factorizations per handle, and libigl's rule -- fix the violated bounds,
+free those with negative multipliers -- 17-51). The interior-point iteration needs 15-20 steps
+(the error falls only as the square root of the complementarity gap, since the problem is
+degenerate). Every step of every handle
 factors A_FF + D for a diagonal D, one sparsity pattern, so CHOLMOD's symbolic analysis (fill-
 reducing ordering, supernodes) runs once and a step costs one numeric factorization (through
-cvxopt's CHOLMOD binding, which, unlike cholespy, separates the two) and two solves.
+cvxopt's CHOLMOD binding, which, unlike cholespy, separates the two) and a few solves:
+Gondzio's centrality correctors reuse the factorization to lengthen the step (about a fifth fewer
+steps on the body). Handles are independent, so large problems are split over worker
+processes forked from the caller, which share the analysed matrix copy-on-write.
 """
 
 from __future__ import annotations
 
+import multiprocessing
+import os
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +43,17 @@ _STEP_TO_BOUNDARY = 0.99
 _START_MARGIN = 0.05
 # Duals start at the positive part of the gradient plus this.
 _START_DUAL = 1e-2
+# Mehrotra's centering target, (mu_affine / mu)^3 mu, is capped at this fraction of mu.
+_MAX_CENTERING = 0.1
+# Gondzio correctors per step, the box they pull complementarity products into (as multiples
+# of the centering target), and the least step gain (fraction of 1 - alpha) that keeps one.
+_CORRECTORS = 2
+_CENTRALITY_BOX = (0.1, 10.0)
+_MIN_STEP_GAIN = 0.01
+# A corrector aims at the trial step min(1, a * alpha + b) for (a, b) below.
+_TRIAL_STEP = (1.5, 0.1)
+# Below this many free vertices a solve takes less time than starting worker processes.
+_PARALLEL_MIN_FREE = 1500
 
 
 class BBWConvergenceError(RuntimeError):
@@ -58,7 +77,7 @@ class BBWSolution:
 
 
 def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
-                max_iter: int = 100) -> np.ndarray:
+                max_iter: int = 100, workers: int | None = None) -> np.ndarray:
     """Bounded biharmonic weights with rows normalized to sum to one.
 
     Parameters
@@ -68,12 +87,13 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     handles : [h] distinct vertex indices, one per handle.
     tol : convergence tolerance in weight units (see `solve_bbw`).
     max_iter : most interior-point steps per handle.
+    workers : processes to spread the handles over (see `solve_bbw`).
 
     Returns
     -------
     [n, h] weights in [0, 1] with unit row sums; column k equals 1 at handles[k].
     """
-    raw = solve_bbw(A, handles, tol=tol, max_iter=max_iter).weights
+    raw = solve_bbw(A, handles, tol=tol, max_iter=max_iter, workers=workers).weights
     sums = raw.sum(axis=1, keepdims=True)
     if np.any(sums <= 0):
         raise BBWConvergenceError("some vertices got zero weight from every handle; "
@@ -82,7 +102,7 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
 
 
 def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
-              max_iter: int = 100) -> BBWSolution:
+              max_iter: int = 100, workers: int | None = None) -> BBWSolution:
     """Solve libigl's per-handle BBW quadratic programs (no normalization).
 
     A handle has converged when its last interior-point step moved no weight by more than
@@ -90,16 +110,23 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     solution geometrically, so the remaining error is of the order of the last step (measured
     on a 4k-vertex anny body: tol 1e-5 leaves 2e-5 raw, 1e-4 normalized, from igl.bbw).
 
+    `workers` processes (forked, so POSIX only) solve the handles in parallel; None uses every
+    CPU this process may run on when there are at least 1500 free vertices, and one process
+    below that. The weights do not depend on it.
+
     Raises
     ------
     ValueError : malformed input, or A not positive definite on the free vertices.
     BBWConvergenceError : a handle did not converge within `max_iter` steps.
     """
-    A, handles = _validated(A, handles, tol, max_iter)
+    A, handles = _validated(A, handles, tol, max_iter, workers)
     n, count = A.shape[0], len(handles)
     free = np.setdiff1d(np.arange(n), handles)
     A_ff, coupling = _free_problem(A, handles, free)
-    x, iterations, residual, converged = _solve_handles(A_ff, coupling, tol, max_iter)
+    if workers is None:
+        workers = len(os.sched_getaffinity(0)) if len(free) >= _PARALLEL_MIN_FREE else 1
+    x, iterations, residual, converged = _solve_handles(A_ff, coupling, tol, max_iter,
+                                                        min(workers, count))
     if not converged.all():
         handle = handles[np.flatnonzero(~converged)[0]]
         raise BBWConvergenceError(f"BBW for handle {handle} did not converge in {max_iter} "
@@ -110,8 +137,8 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     return BBWSolution(weights=weights, iterations=iterations, residual=residual)
 
 
-def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float,
-                   max_iter: int) -> tuple[np.ndarray, ...]:
+def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_iter: int,
+                   workers: int) -> tuple[np.ndarray, ...]:
     """Interior-point solves of all handles, warm-started from the unconstrained solution.
 
     Returns per handle (rows of the first array): the free weights, steps taken, last step
@@ -125,16 +152,46 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float,
                          "connected part of the shape needs a handle (or add eps * I to A)"
                          ) from err
     start = system.solve(-coupling)
-    solved = [_interior_point(A_ff, coupling[:, col], start[:, col], system, tol, max_iter)
-              for col in range(coupling.shape[1])]
+    problem = (A_ff, coupling, start, system, tol, max_iter)
+    columns = range(coupling.shape[1])
+    if workers > 1:
+        # Forked workers inherit `problem` (CHOLMOD's analysis included) without pickling it.
+        with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
+                                 initializer=_set_worker_problem,
+                                 initargs=problem) as pool:
+            solved = list(pool.map(_solve_worker_handle, columns))
+    else:
+        solved = [_solve_handle(problem, col) for col in columns]
     weights, steps, moved, converged = zip(*solved, strict=True)
     return np.array(weights), np.array(steps), np.array(moved), np.array(converged)
+
+
+_worker_problem: tuple = ()
+
+
+def _set_worker_problem(*problem: object) -> None:
+    """Worker-process initializer: keep the shared problem for `_solve_worker_handle`."""
+    global _worker_problem
+    _worker_problem = problem
+
+
+def _solve_worker_handle(col: int) -> tuple[np.ndarray, int, float, bool]:
+    """One handle's solve in a worker process."""
+    return _solve_handle(_worker_problem, col)
+
+
+def _solve_handle(problem: tuple, col: int) -> tuple[np.ndarray, int, float, bool]:
+    """One handle's interior-point solve; problem = (A_ff, coupling, start, system, tol,
+    max_iter)."""
+    A_ff, coupling, start, system, tol, max_iter = problem
+    return _interior_point(A_ff, coupling[:, col], start[:, col], system, tol, max_iter)
 
 
 def _interior_point(A: sp.csr_matrix, f: np.ndarray, start: np.ndarray,
                     system: _ShiftedCholesky, tol: float,
                     max_iter: int) -> tuple[np.ndarray, int, float, bool]:
-    """min 1/2 x^T A x + f^T x s.t. 0 <= x <= 1 by Mehrotra's predictor-corrector method.
+    """min 1/2 x^T A x + f^T x s.t. 0 <= x <= 1 by Mehrotra's predictor-corrector method
+    with Gondzio's centrality correctors.
 
     The primal slack t = 1 - x is kept as its own variable so that weights near 1 keep their
     precision. z and s are the multipliers of x >= 0 and t >= 0. Returns the weights clipped to
@@ -146,24 +203,75 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, start: np.ndarray,
     gradient = A @ x + f
     z = np.maximum(gradient, 0.0) + _START_DUAL
     s = np.maximum(-gradient, 0.0) + _START_DUAL
-    size = 2 * len(x)
-    mu, moved, steps = (x @ z + t @ s) / size, np.inf, 0
+    mu, moved, steps = _mean_complementarity((x, t, z, s)), np.inf, 0
     while steps < max_iter and not _converged(moved, mu, tol):
         steps += 1
+        point = (x, t, z, s)
         dual = A @ x + f - z + s
         system.factor(z / x + s / t)
-        dx, dz, ds = _newton_direction(system, dual, (x, t, z, s), x * z, t * s)
-        alpha = _max_step((x, dx), (t, -dx), (z, dz), (s, ds))
-        mu_affine = ((x + alpha * dx) @ (z + alpha * dz)
-                     + (t - alpha * dx) @ (s + alpha * ds)) / size
-        target = (mu_affine / mu) ** 3 * mu
-        dx, dz, ds = _newton_direction(system, dual, (x, t, z, s), x * z + dx * dz - target,
-                                       t * s - dx * ds - target)
-        alpha = min(1.0, _STEP_TO_BOUNDARY * _max_step((x, dx), (t, -dx), (z, dz), (s, ds)))
-        x, t, z, s = x + alpha * dx, t - alpha * dx, z + alpha * dz, s + alpha * ds
-        moved = alpha * np.abs(dx).max()
-        mu = (x @ z + t @ s) / size
+        affine = _newton_direction(system, dual, point, x * z, t * s)
+        mu_affine = _mean_complementarity(_stepped(point, affine, _step_length(point, affine)))
+        target = min((mu_affine / mu) ** 3, _MAX_CENTERING) * mu
+        dx, dz, ds = affine
+        direction = _newton_direction(system, dual, point, x * z + dx * dz - target,
+                                      t * s - dx * ds - target)
+        direction, alpha = _centrality_correctors(system, point, direction, target)
+        alpha = min(1.0, _STEP_TO_BOUNDARY * alpha)
+        x, t, z, s = _stepped(point, direction, alpha)
+        moved = alpha * np.abs(direction[0]).max()
+        mu = _mean_complementarity((x, t, z, s))
     return np.clip(x, 0.0, 1.0), steps, moved, _converged(moved, mu, tol)
+
+
+def _centrality_correctors(system: _ShiftedCholesky, point: tuple[np.ndarray, ...],
+                           direction: tuple[np.ndarray, ...],
+                           target: float) -> tuple[tuple[np.ndarray, ...], float]:
+    """Gondzio's multiple centrality correctors: pull the complementarity products of a
+    longer trial step into a box around the centering target, and keep each correction that
+    lengthens the step. Costs one solve per corrector, not a factorization.
+
+    Returns the direction and its largest step to the boundary.
+    """
+    alpha = _step_length(point, direction)
+    low, high = _CENTRALITY_BOX[0] * target, _CENTRALITY_BOX[1] * target
+    for _ in range(_CORRECTORS):
+        if alpha >= 1.0:
+            break
+        trial = min(1.0, _TRIAL_STEP[0] * alpha + _TRIAL_STEP[1])
+        x, t, z, s = _stepped(point, direction, trial)
+        gz, gs = (np.maximum(np.clip(v, low, high) - v, -high) for v in (x * z, t * s))
+        correction = _newton_direction(system, np.zeros_like(x), point, -gz, -gs)
+        candidate = tuple(d + c for d, c in zip(direction, correction, strict=True))
+        longer = _step_length(point, candidate)
+        if longer < alpha + _MIN_STEP_GAIN * (1.0 - alpha):
+            break
+        direction, alpha = candidate, longer
+    return direction, alpha
+
+
+def _stepped(point: tuple[np.ndarray, ...], direction: tuple[np.ndarray, ...],
+             alpha: float) -> tuple[np.ndarray, ...]:
+    """(x, t, z, s) after a step alpha along (dx, dz, ds); the slack t moves by -dx."""
+    x, t, z, s = point
+    dx, dz, ds = direction
+    return x + alpha * dx, t - alpha * dx, z + alpha * dz, s + alpha * ds
+
+
+def _mean_complementarity(point: tuple[np.ndarray, ...]) -> float:
+    """mu = (x^T z + t^T s) / 2n."""
+    x, t, z, s = point
+    return float(x @ z + t @ s) / (2 * len(x))
+
+
+def _step_length(point: tuple[np.ndarray, ...], direction: tuple[np.ndarray, ...]) -> float:
+    """The largest alpha <= 1 keeping x, t, z and s non-negative along the direction."""
+    alpha = 1.0
+    for value, change in zip(point, (direction[0], -direction[0], *direction[1:]),
+                             strict=True):
+        shrinking = change < 0
+        if shrinking.any():
+            alpha = min(alpha, float((-value[shrinking] / change[shrinking]).min()))
+    return alpha
 
 
 def _converged(moved: float, mu: float, tol: float) -> bool:
@@ -182,34 +290,31 @@ def _newton_direction(system: _ShiftedCholesky, dual: np.ndarray,
     return dx, -(rz + z * dx) / x, -(rs - s * dx) / t
 
 
-def _max_step(*pairs: tuple[np.ndarray, np.ndarray]) -> float:
-    """The largest alpha <= 1 keeping every v + alpha * dv non-negative."""
-    alpha = 1.0
-    for value, change in pairs:
-        shrinking = change < 0
-        if shrinking.any():
-            alpha = min(alpha, float((-value[shrinking] / change[shrinking]).min()))
-    return alpha
-
-
 class _ShiftedCholesky:
     """CHOLMOD factorizations of A + diag(d) for changing d, sharing one symbolic analysis."""
 
     def __init__(self, A: sp.csr_matrix) -> None:
-        strict = sp.tril(A, k=-1, format="coo")
         size = A.shape[0]
-        index = np.arange(size, dtype=np.int64)
-        rows = matrix(np.concatenate([strict.row, index]).astype(np.int64), tc="i")
-        cols = matrix(np.concatenate([strict.col, index]).astype(np.int64), tc="i")
+        index = np.arange(size)
+        strict = sp.tril(A, k=-1, format="coo")
         self._diagonal = A.diagonal()
-        # The lower triangle with every diagonal entry stored, so shifting only rewrites those.
-        self._lower = spmatrix(matrix(np.concatenate([strict.data, self._diagonal])), rows, cols,
-                               (size, size))
+        # The lower triangle in CHOLMOD's column-major order with every diagonal entry stored
+        # (first in its column), so a shift rewrites known positions of the value array.
+        lower = sp.coo_matrix((np.concatenate([self._diagonal, strict.data]),
+                               (np.concatenate([index, strict.row]),
+                                np.concatenate([index, strict.col]))), shape=A.shape).tocsc()
+        lower.sort_indices()
+        self._diagonal_at = lower.indptr[:-1]
+        self._values = matrix(lower.data)
+        columns = np.repeat(index, np.diff(lower.indptr))
+        self._lower = spmatrix(self._values, matrix(lower.indices.astype(np.int64), tc="i"),
+                               matrix(columns.astype(np.int64), tc="i"), (size, size))
         self._symbolic = cholmod.symbolic(self._lower)
 
     def factor(self, shift: np.ndarray) -> None:
         """Factor A + diag(shift); ArithmeticError when it is not positive definite."""
-        self._lower[::self._lower.size[0] + 1] = matrix(self._diagonal + shift)
+        np.asarray(self._values)[self._diagonal_at, 0] = self._diagonal + shift
+        self._lower.V = self._values
         cholmod.numeric(self._lower, self._symbolic)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -219,8 +324,8 @@ class _ShiftedCholesky:
         return np.array(solution).reshape(np.shape(rhs))
 
 
-def _validated(A: sp.spmatrix, handles: np.ndarray, tol: float,
-               max_iter: int) -> tuple[sp.csr_matrix, np.ndarray]:
+def _validated(A: sp.spmatrix, handles: np.ndarray, tol: float, max_iter: int,
+               workers: int | None) -> tuple[sp.csr_matrix, np.ndarray]:
     """Check the inputs and return A as CSR and the handles as an int64 array."""
     if not sp.issparse(A) or A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ValueError("A must be a square scipy sparse matrix")
@@ -236,6 +341,8 @@ def _validated(A: sp.spmatrix, handles: np.ndarray, tol: float,
         raise ValueError("every vertex is a handle: nothing to solve")
     if not tol > 0 or max_iter < 1:
         raise ValueError("tol must be positive and max_iter at least 1")
+    if workers is not None and workers < 1:
+        raise ValueError("workers must be at least 1 (or None for every CPU)")
     A = sp.csr_matrix(A, dtype=np.float64)
     if abs(A - A.T).max() > 1e-10 * abs(A).max():
         raise ValueError("A must be symmetric")

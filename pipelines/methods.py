@@ -47,12 +47,14 @@ class SolverSettings:
 
     eps is relative to the mean diagonal of L M^-1 L (see `energy_matrix`). tol is the BBW
     tolerance in weight units (see `pipelines.bbw.solve_bbw`): 1e-5 leaves weights about
-    1e-4 from igl.bbw's on a 4k-vertex body.
+    1e-4 from igl.bbw's on a 4k-vertex body. workers is the number of BBW processes (None:
+    one per CPU on large problems).
     """
 
     eps: float = 1e-8
     tol: float = 1e-5
     max_iter: int = 100
+    workers: int | None = None
 
 
 @dataclass(frozen=True)
@@ -65,7 +67,7 @@ class EnergyMethod:
     def prepare(self, shape: EvalShape) -> WeightSolver:
         A = self.energy(shape)
         return lambda handles: bbw_weights(A, handles, self.settings.tol,
-                                           self.settings.max_iter)
+                                           self.settings.max_iter, self.settings.workers)
 
 
 def ground_truth_method(settings: SolverSettings = SolverSettings()) -> EnergyMethod:
@@ -118,7 +120,8 @@ class ReconstructionMethod:
     def prepare(self, shape: EvalShape) -> WeightSolver:
         tets = reconstruct_tets(shape.points, shape.surface.vertices, self.reconstruction,
                                 self.settings.eps)
-        return lambda handles: tets.weights(handles, self.settings.tol, self.settings.max_iter)
+        return lambda handles: tets.weights(handles, self.settings.tol, self.settings.max_iter,
+                                            self.settings.workers)
 
 
 def _reconstruction(name: str) -> Callable[[SolverSettings], WeightMethod]:

@@ -62,7 +62,7 @@ def _methods(names: list[str] | None, checkpoint: Path | None, device: str,
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol)
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
                         seed=args.seed, max_shapes=args.max_shapes, split=args.split,
                         displacement=args.displacement, detail_shapes=args.figures,
@@ -110,9 +110,9 @@ def _deform(args: argparse.Namespace) -> int:
     if len(handles) >= len(points):
         raise ValueError(f"{len(handles)} handles but only {len(points)} points")
     model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol)
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
     A = learned_energy(model, normalize_points(points), settings.eps)
-    weights = bbw_weights(A, handles, settings.tol, settings.max_iter)
+    weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
     if targets.ndim == 3:
         deformed = deform_affine(points, weights, targets)
     else:
@@ -133,6 +133,9 @@ def _add_solver_options(parser: argparse.ArgumentParser) -> None:
                         f"of L M^-1 L (default {defaults.eps:g})")
     parser.add_argument("--bbw-tol", type=float, default=defaults.tol,
                         help=f"BBW tolerance in weight units (default {defaults.tol:g})")
+    parser.add_argument("--bbw-workers", type=int, default=defaults.workers,
+                        help="processes that solve the handles' BBW problems in parallel "
+                        "(default: one per CPU when the problem has 1500 or more free points)")
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:

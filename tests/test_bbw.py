@@ -84,6 +84,20 @@ def test_scaling_the_energy_does_not_change_the_weights(problem) -> None:
                                atol=1e-6)
 
 
+def test_worker_processes_give_the_same_weights(problem) -> None:
+    A, handles = problem
+    serial = solve_bbw(A, handles, workers=1)
+    parallel = solve_bbw(A, handles, workers=3)
+    np.testing.assert_array_equal(parallel.weights, serial.weights)
+    np.testing.assert_array_equal(parallel.iterations, serial.iterations)
+
+
+def test_step_budget_exhaustion_is_reported_with_workers(problem) -> None:
+    A, handles = problem
+    with pytest.raises(BBWConvergenceError, match="did not converge in 2"):
+        solve_bbw(A, handles, max_iter=2, workers=2)
+
+
 def test_rejects_bad_inputs(problem) -> None:
     A, handles = problem
     with pytest.raises(ValueError, match="distinct"):
@@ -92,6 +106,8 @@ def test_rejects_bad_inputs(problem) -> None:
         bbw_weights(A[:, :-1], handles)
     with pytest.raises(ValueError, match="lie in"):
         bbw_weights(A, np.array([A.shape[0]]))
+    with pytest.raises(ValueError, match="workers"):
+        bbw_weights(A, handles, workers=0)
 
 
 def test_a_part_without_handle_is_reported() -> None:

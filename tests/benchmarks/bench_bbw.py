@@ -1,9 +1,10 @@
 """Benchmark: pipelines.bbw against libigl's igl.bbw on the same ground-truth tet mesh.
 
 Both solve the same per-handle QPs (A = L M^-1 L, cotangent L, barycentric M) in the same run,
-so the ratio is meaningful on a shared, noisy machine. Prints both times, the ratio, the largest
-difference of the row-normalized weights, libigl's own largest bound violation (its active set
-can stop at its iteration cap without converging), and our interior-point steps per handle. With
+so the ratio is meaningful on a shared, noisy machine. Prints the times (ours in one process and
+with the default worker processes, one per CPU) and ratios, the largest difference of the
+row-normalized weights, libigl's own largest bound violation (its active set can stop at its
+iteration cap without converging), and our interior-point steps per handle. With
 --tight-reference it also compares both against Clarabel run to a 1e-12 gap (slow), since
 igl.bbw is not exact on sliver-rich meshes.
 
@@ -113,8 +114,15 @@ def run(shape: str, handle_count: int, seed: int, tight: bool) -> None:
 
     start = time.perf_counter()
     A = (L @ sp.diags(1.0 / M.diagonal()) @ L).tocsr()
+    serial = solve_bbw(A, handles, workers=1)
+    serial_seconds = time.perf_counter() - start
+
+    start = time.perf_counter()
+    A = (L @ sp.diags(1.0 / M.diagonal()) @ L).tocsr()
     ours = solve_bbw(A, handles)
     ours_seconds = time.perf_counter() - start
+    if not np.array_equal(ours.weights, serial.weights):
+        print("  WARNING: parallel and serial weights differ")
 
     start = time.perf_counter()
     reference = igl.bbw(V, T, handles, np.eye(handle_count))
@@ -123,9 +131,11 @@ def run(shape: str, handle_count: int, seed: int, tight: bool) -> None:
     difference = np.abs(normalized(ours.weights) - normalized(reference)).max()
     igl_violation = max(0.0, -reference.min(), reference.max() - 1.0)
     print(f"[{shape}] {handle_count} handles")
-    print(f"  igl.bbw        {igl_seconds:8.2f} s")
-    print(f"  pipelines.bbw  {ours_seconds:8.2f} s   (A = L M^-1 L built inside the timing)")
-    print(f"  ratio          {igl_seconds / ours_seconds:8.2f} x")
+    print(f"  igl.bbw        {igl_seconds:8.2f} s   (one process)")
+    print(f"  pipelines.bbw  {serial_seconds:8.2f} s   one process; ratio "
+          f"{igl_seconds / serial_seconds:.2f} x   (A = L M^-1 L built inside the timing)")
+    print(f"  pipelines.bbw  {ours_seconds:8.2f} s   {len(os.sched_getaffinity(0))} processes "
+          f"(the default); ratio {igl_seconds / ours_seconds:.2f} x")
     print(f"  max |dw| after normalization: {difference:.2e}")
     print(f"  igl.bbw largest bound violation: {igl_violation:.2e}")
     print(f"  interior-point steps per handle: {ours.iterations.tolist()} "
