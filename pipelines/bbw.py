@@ -53,7 +53,7 @@ _MIN_STEP_GAIN = 0.01
 # A corrector aims at the trial step min(1, a * alpha + b) for (a, b) below.
 _TRIAL_STEP = (1.5, 0.1)
 # Below this many free vertices a solve takes less time than starting worker processes.
-_PARALLEL_MIN_FREE = 1500
+_PARALLEL_MIN_FREE = 500
 
 
 class BBWConvergenceError(RuntimeError):
@@ -111,7 +111,7 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     on a 4k-vertex anny body: tol 1e-5 leaves 2e-5 raw, 1e-4 normalized, from igl.bbw).
 
     `workers` processes (forked, so POSIX only) solve the handles in parallel; None uses every
-    CPU this process may run on when there are at least 1500 free vertices, and one process
+    CPU this process may run on when there are at least 500 free vertices, and one process
     below that. The weights do not depend on it.
 
     Raises

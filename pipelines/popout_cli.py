@@ -135,7 +135,7 @@ def _add_solver_options(parser: argparse.ArgumentParser) -> None:
                         help=f"BBW tolerance in weight units (default {defaults.tol:g})")
     parser.add_argument("--bbw-workers", type=int, default=defaults.workers,
                         help="processes that solve the handles' BBW problems in parallel "
-                        "(default: one per CPU when the problem has 1500 or more free points)")
+                        "(default: one per CPU when the problem has 500 or more free points)")
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
