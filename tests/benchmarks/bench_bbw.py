@@ -3,8 +3,8 @@
 Both solve the same per-handle QPs (A = L M^-1 L, cotangent L, barycentric M) in the same run,
 so the ratio is meaningful on a shared, noisy machine. Prints the times (ours in one process and
 with the default worker processes, one per CPU) and ratios, the largest difference of the
-row-normalized weights, libigl's own largest bound violation (its active set can stop at its
-iteration cap without converging), and our interior-point steps per handle. With
+row-normalized weights, libigl's own largest bound violation (a check that its active set
+converged), and our interior-point steps per handle. With
 --tight-reference it also compares both against Clarabel run to a 1e-12 gap (slow), since
 igl.bbw is not exact on sliver-rich meshes.
 
