@@ -110,9 +110,9 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     solution geometrically, so the remaining error is of the order of the last step (measured
     on a 4k-vertex anny body: tol 1e-5 leaves 2e-5 raw, 1e-4 normalized, from igl.bbw).
 
-    `workers` processes (forked, so POSIX only) solve the handles in parallel; None uses every
-    CPU this process may run on when there are at least 500 free vertices, and one process
-    below that. The weights do not depend on it.
+    `workers` processes (forked, so not on Windows) solve the handles in parallel; None uses
+    every CPU this process may run on when there are at least 500 free vertices and fork is
+    available, and one process otherwise. The weights do not depend on it.
 
     Raises
     ------
@@ -124,7 +124,7 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     free = np.setdiff1d(np.arange(n), handles)
     A_ff, coupling = _free_problem(A, handles, free)
     if workers is None:
-        workers = len(os.sched_getaffinity(0)) if len(free) >= _PARALLEL_MIN_FREE else 1
+        workers = _usable_cpus() if len(free) >= _PARALLEL_MIN_FREE else 1
     x, iterations, residual, converged = _solve_handles(A_ff, coupling, tol, max_iter,
                                                         min(workers, count))
     if not converged.all():
@@ -164,6 +164,15 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
         solved = [_solve_handle(problem, col) for col in columns]
     weights, steps, moved, converged = zip(*solved, strict=True)
     return np.array(weights), np.array(steps), np.array(moved), np.array(converged)
+
+
+def _usable_cpus() -> int:
+    """CPUs this process may run on, or 1 where worker processes cannot be forked."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
 
 
 _worker_problem: tuple = ()
