@@ -56,6 +56,10 @@ class SolverSettings:
     max_iter: int = 100
     workers: int | None = None
 
+    def __post_init__(self) -> None:
+        if self.workers is not None and self.workers < 1:
+            raise ValueError("--bbw-workers must be at least 1")
+
 
 @dataclass(frozen=True)
 class EnergyMethod:

@@ -72,10 +72,11 @@ def test_tolerance_bounds_the_distance_to_a_tighter_solve(problem) -> None:
         A, handles, tol=1e-8).iterations.sum()
 
 
-def test_step_budget_exhaustion_is_an_error(problem) -> None:
+@pytest.mark.parametrize("workers", [1, 2])
+def test_step_budget_exhaustion_is_an_error(problem, workers: int) -> None:
     A, handles = problem
     with pytest.raises(BBWConvergenceError, match="did not converge in 2"):
-        solve_bbw(A, handles, max_iter=2)
+        solve_bbw(A, handles, max_iter=2, workers=workers)
 
 
 def test_scaling_the_energy_does_not_change_the_weights(problem) -> None:
@@ -90,12 +91,6 @@ def test_worker_processes_give_the_same_weights(problem) -> None:
     parallel = solve_bbw(A, handles, workers=3)
     np.testing.assert_array_equal(parallel.weights, serial.weights)
     np.testing.assert_array_equal(parallel.iterations, serial.iterations)
-
-
-def test_step_budget_exhaustion_is_reported_with_workers(problem) -> None:
-    A, handles = problem
-    with pytest.raises(BBWConvergenceError, match="did not converge in 2"):
-        solve_bbw(A, handles, max_iter=2, workers=2)
 
 
 def test_rejects_bad_inputs(problem) -> None:

@@ -187,6 +187,7 @@ def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
         (base + ["--methods", "learned"], "method 'learned' needs --checkpoint"),
         (base + ["--methods", "nope"], "unknown methods ['nope']"),
         (base + ["--max-shapes", "0"], "--max-shapes must be at least 1"),
+        (base + ["--bbw-workers", "0"], "--bbw-workers must be at least 1"),
         (["evaluate", "--shards", str(tmp_path / "none"), "--out", str(tmp_path / "r"),
           "--methods", BASELINE], "does not exist"),
     ]
