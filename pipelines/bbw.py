@@ -14,15 +14,18 @@ libigl uses, suit it badly: on tet meshes with slivers most of a weight's zero r
 degenerate (the weight and its multiplier vanish together), so each active-set round flips
 thousands of bounds (measured on a 4k-vertex anny body: primal-dual active set cycles, projected
 Newton needs 20-60 factorizations per handle, and libigl's rule -- fix the violated bounds,
-free those with negative multipliers -- 17-51). The interior-point iteration needs 15-20 steps
-(the error falls only as the square root of the complementarity gap, since the problem is
-degenerate). Every step of every handle
+free those with negative multipliers -- 17-51). On all free vertices the interior-point
+iteration needs 15-20 steps, because the degenerate zeros only halve per step. Every step
 factors A_FF + D for a diagonal D, one sparsity pattern, so CHOLMOD's symbolic analysis (fill-
 reducing ordering, supernodes) runs once and a step costs one numeric factorization (through
 cvxopt's CHOLMOD binding, which, unlike cholespy, separates the two) and a few solves:
 Gondzio's centrality correctors reuse the factorization to lengthen the step (about a fifth fewer
-steps on the body). Handles are independent, so large problems are split over worker
-processes forked from the caller, which share the analysed matrix copy-on-write.
+steps on the body). After 8 steps the degenerate zeros show by their decay; they are fixed at
+zero and the rest, the weight's support with a margin, is solved again from that point, which
+converges in a few steps on a smaller matrix. That result is kept only if the fixed zeros pass
+the full problem's optimality check (else the support grows). Handles are independent, so
+large problems are split over worker processes forked from the caller, which share the
+analysed matrix copy-on-write.
 """
 
 from __future__ import annotations
@@ -54,6 +57,21 @@ _MIN_STEP_GAIN = 0.01
 _TRIAL_STEP = (1.5, 0.1)
 # Below this many free vertices a solve takes less time than starting worker processes.
 _PARALLEL_MIN_FREE = 500
+# Support reduction: after this many steps on every free vertex, a weight that shrank below
+# _DECAY times its previous value and is below _ZERO_CANDIDATE is taken for zero, unless it
+# lies within _SUPPORT_MARGIN rings (of A's sparsity) of a weight that is not; the rest is
+# solved again from that point. Where the zero vertices fail the optimality check, they grow
+# by _REGROW rings, at most _SUPPORT_ROUNDS times; past that, or when the support would hold
+# more than _MAX_SUPPORT_FRACTION of the vertices, the full iteration simply goes on.
+_SCREEN_STEPS = 8
+_DECAY = 0.75
+_ZERO_CANDIDATE = 0.05
+_SUPPORT_MARGIN = 4
+_REGROW = 2
+_SUPPORT_ROUNDS = 3
+_MAX_SUPPORT_FRACTION = 0.9
+# A zero weight is optimal when its gradient is above -_KKT_SLACK * tol * A_ii.
+_KKT_SLACK = 0.1
 
 
 class BBWConvergenceError(RuntimeError):
@@ -108,7 +126,9 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     A handle has converged when its last interior-point step moved no weight by more than
     `tol` and the mean complementarity product is below tol^2: the iterates then approach the
     solution geometrically, so the remaining error is of the order of the last step (measured
-    on a 4k-vertex anny body: tol 1e-5 leaves 2e-5 raw, 1e-4 normalized, from igl.bbw).
+    on a 4k-vertex anny body: tol 1e-5 leaves 5e-5 raw and 8e-5 normalized from a 1e-12
+    Clarabel solve, igl.bbw 6e-5). A weight fixed at zero by the support reduction is exactly
+    zero, and stays there only if no energy gradient beyond 0.1 tol A_ii pulls it up.
 
     `workers` processes (forked, so not on Windows) solve the handles in parallel; None uses
     every CPU this process may run on when there are at least 500 free vertices and fork is
@@ -152,7 +172,8 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
                          "connected part of the shape needs a handle (or add eps * I to A)"
                          ) from err
     start = system.solve(-coupling)
-    problem = (A_ff, coupling, start, system, tol, max_iter)
+    rings = sp.csr_matrix((np.ones(A_ff.nnz), A_ff.indices, A_ff.indptr), shape=A_ff.shape)
+    problem = (A_ff, rings, coupling, start, system, tol, max_iter)
     columns = range(coupling.shape[1])
     if workers > 1:
         # Forked workers inherit `problem` (CHOLMOD's analysis included) without pickling it.
@@ -190,30 +211,112 @@ def _solve_worker_handle(col: int) -> tuple[np.ndarray, int, float, bool]:
 
 
 def _solve_handle(problem: tuple, col: int) -> tuple[np.ndarray, int, float, bool]:
-    """One handle's interior-point solve; problem = (A_ff, coupling, start, system, tol,
-    max_iter)."""
-    A_ff, coupling, start, system, tol, max_iter = problem
-    return _interior_point(A_ff, coupling[:, col], start[:, col], system, tol, max_iter)
+    """One handle's solve; problem = (A_ff, rings, coupling, start, system, tol, max_iter),
+    where rings is A_ff's sparsity pattern.
+
+    Returns the weights clipped to the box, the interior-point steps taken (on every phase),
+    the largest weight change of the last step and whether the solve converged.
+    """
+    A, rings, coupling, start, system, tol, max_iter = problem
+    f = coupling[:, col]
+    screened = _interior_point(A, f, _start_point(A, f, start[:, col]), system, tol,
+                               min(max_iter, _SCREEN_STEPS))
+    if screened.converged or screened.steps >= max_iter:
+        return screened.result()
+    return _solve_on_support(A, rings, f, screened, system, tol, max_iter)
 
 
-def _interior_point(A: sp.csr_matrix, f: np.ndarray, start: np.ndarray,
-                    system: _ShiftedCholesky, tol: float,
-                    max_iter: int) -> tuple[np.ndarray, int, float, bool]:
+@dataclass(frozen=True)
+class _Progress:
+    """Where an interior-point run stopped: point = (x, t, z, s), x before the last step."""
+
+    point: tuple[np.ndarray, ...]
+    previous: np.ndarray
+    steps: int
+    moved: float
+    converged: bool
+
+    def result(self, steps_before: int = 0) -> tuple[np.ndarray, int, float, bool]:
+        """Weights clipped to the box, total steps, last step size, convergence."""
+        return (np.clip(self.point[0], 0.0, 1.0), steps_before + self.steps, self.moved,
+                self.converged)
+
+
+def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
+                      screened: _Progress, system: _ShiftedCholesky, tol: float,
+                      max_iter: int) -> tuple[np.ndarray, int, float, bool]:
+    """Finish a handle on the vertices that may carry weight, with the rest fixed at zero.
+
+    The slow part of the interior-point iteration is the weights that vanish together with
+    their multipliers (degenerate zeros): they only halve per step. After the screening steps
+    they are recognizable by that decay, and fixing them at zero leaves a smaller problem that
+    converges in a few steps (measured on a 4k-vertex anny body: 8 + 5-9 steps against 16-20,
+    on 16-69% of the vertices; 4 of 16 handles needed a second round). The result is accepted
+    only if the fixed zeros pass the optimality check of the full problem.
+    """
+    x = screened.point[0]
+    keep = _grown(rings, ~((x < _DECAY * screened.previous) & (x < _ZERO_CANDIDATE)),
+                  _SUPPORT_MARGIN)
+    steps = screened.steps
+    for _ in range(_SUPPORT_ROUNDS):
+        if keep.sum() > _MAX_SUPPORT_FRACTION * len(x) or steps >= max_iter:
+            break
+        support = np.flatnonzero(keep)
+        A_ss = A[support][:, support].tocsr()
+        run = _interior_point(A_ss, f[support], tuple(v[support] for v in screened.point),
+                              _ShiftedCholesky(A_ss), tol, max_iter - steps)
+        steps += run.steps
+        if not run.converged:
+            break
+        weights = np.zeros(len(x))
+        weights[support] = np.clip(run.point[0], 0.0, 1.0)
+        wrong = ~keep & _wants_weight(A, f, weights, tol)
+        if not wrong.any():
+            return weights, steps, run.moved, True
+        keep |= _grown(rings, wrong, _REGROW)
+    if steps >= max_iter:
+        return np.clip(x, 0.0, 1.0), steps, screened.moved, False
+    return _interior_point(A, f, screened.point, system, tol, max_iter - steps).result(steps)
+
+
+def _grown(rings: sp.csr_matrix, mask: np.ndarray, count: int) -> np.ndarray:
+    """The vertices within `count` rings of the masked ones in the sparsity graph."""
+    for _ in range(count):
+        mask = rings @ mask.astype(np.float64) > 0
+    return mask
+
+
+def _wants_weight(A: sp.csr_matrix, f: np.ndarray, weights: np.ndarray,
+                  tol: float) -> np.ndarray:
+    """Vertices where raising the weight from zero would lower the energy: a negative
+    gradient, beyond the solver's noise, at the weights with values below tol set to zero
+    (the raw interior-point values hide real violations behind their noise)."""
+    gradient = A @ np.where(weights < tol, 0.0, weights) + f
+    return gradient < -_KKT_SLACK * tol * A.diagonal()
+
+
+def _start_point(A: sp.csr_matrix, f: np.ndarray,
+                 start: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(x, t, z, s) inside the box and the dual cone, near the unconstrained solution."""
+    x = np.clip(start, _START_MARGIN, 1.0 - _START_MARGIN)
+    gradient = A @ x + f
+    return (x, 1.0 - x, np.maximum(gradient, 0.0) + _START_DUAL,
+            np.maximum(-gradient, 0.0) + _START_DUAL)
+
+
+def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ...],
+                    system: _ShiftedCholesky, tol: float, max_steps: int) -> _Progress:
     """min 1/2 x^T A x + f^T x s.t. 0 <= x <= 1 by Mehrotra's predictor-corrector method
-    with Gondzio's centrality correctors.
+    with Gondzio's centrality correctors, from point = (x, t, z, s), for at most max_steps.
 
     The primal slack t = 1 - x is kept as its own variable so that weights near 1 keep their
-    precision. z and s are the multipliers of x >= 0 and t >= 0. Returns the weights clipped to
-    the box, the number of steps, the largest weight change of the last step and whether the
-    iteration converged.
+    precision. z and s are the multipliers of x >= 0 and t >= 0. `system` must factor
+    A + diag(d).
     """
-    x = np.clip(start, _START_MARGIN, 1.0 - _START_MARGIN)
-    t = 1.0 - x
-    gradient = A @ x + f
-    z = np.maximum(gradient, 0.0) + _START_DUAL
-    s = np.maximum(-gradient, 0.0) + _START_DUAL
-    mu, moved, steps = _mean_complementarity((x, t, z, s)), np.inf, 0
-    while steps < max_iter and not _converged(moved, mu, tol):
+    x, t, z, s = point
+    previous = x
+    mu, moved, steps = _mean_complementarity(point), np.inf, 0
+    while steps < max_steps and not _converged(moved, mu, tol):
         steps += 1
         point = (x, t, z, s)
         dual = A @ x + f - z + s
@@ -226,10 +329,11 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, start: np.ndarray,
                                       t * s - dx * ds - target)
         direction, alpha = _centrality_correctors(system, point, direction, target)
         alpha = min(1.0, _STEP_TO_BOUNDARY * alpha)
+        previous = x
         x, t, z, s = _stepped(point, direction, alpha)
         moved = alpha * np.abs(direction[0]).max()
         mu = _mean_complementarity((x, t, z, s))
-    return np.clip(x, 0.0, 1.0), steps, moved, _converged(moved, mu, tol)
+    return _Progress((x, t, z, s), previous, steps, moved, _converged(moved, mu, tol))
 
 
 def _centrality_correctors(system: _ShiftedCholesky, point: tuple[np.ndarray, ...],

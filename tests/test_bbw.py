@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+import pipelines.bbw as bbw_module
 from pipelines.bbw import BBWConvergenceError, bbw_weights, solve_bbw
 from pipelines.handles import farthest_point_handles
 from tests.tetmesh import biharmonic_energy, capsule_tets
@@ -31,6 +32,17 @@ def igl_weights(mesh: tuple[np.ndarray, np.ndarray], problem) -> np.ndarray:
     _, handles = problem
     raw = igl.bbw(V, T, handles, np.eye(HANDLES))
     return raw / raw.sum(axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def long_mesh(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.ndarray]:
+    """A capsule four times as long as wide: each weight's support covers only part of it."""
+    return capsule_tets(tmp_path_factory.mktemp("long"), edge_length_fac=0.05, height=4.0,
+                        radius=0.3)
+
+
+def normalized(weights: np.ndarray) -> np.ndarray:
+    return weights / weights.sum(axis=1, keepdims=True)
 
 
 def test_mesh_is_a_real_volume(mesh: tuple[np.ndarray, np.ndarray]) -> None:
@@ -117,3 +129,42 @@ def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
     # Connected, positive semi-definite, but of rank one: no unique minimizer.
     with pytest.raises(ValueError, match="not positive definite"):
         bbw_weights(sp.csr_matrix(np.ones((4, 4))), np.array([0]))
+
+
+@pytest.mark.parametrize("margin", [4, 0])
+def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.MonkeyPatch,
+                                           margin: int) -> None:
+    # margin 0 keeps too few vertices free, so the optimality check must grow the support.
+    monkeypatch.setattr(bbw_module, "_SUPPORT_MARGIN", margin)
+    V, T = long_mesh
+    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+    solution = solve_bbw(A, handles)
+    # Only zeros fixed by the support reduction are exact (interior points stay inside).
+    assert (solution.weights == 0).any()
+    reference = igl.bbw(V, T, handles, np.eye(HANDLES))
+    assert np.abs(normalized(solution.weights) - normalized(reference)).max() <= 1e-4
+
+
+def test_optimality_check_flags_a_weight_taken_away(long_mesh) -> None:
+    V, T = long_mesh
+    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+    free = np.setdiff1d(np.arange(len(V)), handles)
+    A_ff, coupling = bbw_module._free_problem(A, handles, free)
+    all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
+    # The handle with the most zeros fixed by the support reduction.
+    col = int(np.argmax((all_weights == 0).sum(axis=0)))
+    weights, f = all_weights[:, col], coupling[:, col]
+    zeros = weights == 0
+    assert zeros.any()
+    assert not (bbw_module._wants_weight(A_ff, f, weights, 1e-5) & zeros).any()
+    taken = np.flatnonzero((weights > 0.2) & (weights < 0.8))[0]
+    weights[taken] = 0.0
+    assert bbw_module._wants_weight(A_ff, f, weights, 1e-5)[taken]
+
+
+def test_rings_grow_along_the_sparsity_graph() -> None:
+    path = sp.diags([1.0, 2.0, 1.0], [-1, 0, 1], shape=(7, 7), format="csr")
+    seed = np.zeros(7, dtype=bool)
+    seed[3] = True
+    np.testing.assert_array_equal(bbw_module._grown(path, seed, 2),
+                                  [False, True, True, True, True, True, False])

@@ -12,9 +12,11 @@ import scipy.sparse as sp
 import trimesh
 
 
-def capsule_tets(scratch: Path, edge_length_fac: float = 0.07) -> tuple[np.ndarray, np.ndarray]:
-    """Tet mesh of a capsule (about 600 vertices); pytetwild writes into `scratch`."""
-    surface = trimesh.creation.capsule(height=1.0, radius=0.4, count=[16, 16])
+def capsule_tets(scratch: Path, edge_length_fac: float = 0.07, height: float = 1.0,
+                 radius: float = 0.4) -> tuple[np.ndarray, np.ndarray]:
+    """Tet mesh of a capsule (about 600 vertices by default); pytetwild writes into
+    `scratch`."""
+    surface = trimesh.creation.capsule(height=height, radius=radius, count=[16, 16])
     here = os.getcwd()
     os.chdir(scratch)
     try:
