@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import napf
 import numpy as np
 import scipy.sparse as sp
+
+from datagen.cpus import usable_cpus
 
 
 @dataclass(frozen=True)
@@ -31,7 +32,7 @@ def knn_pairs(points: np.ndarray, k: int) -> np.ndarray:
     if n <= k:
         raise ValueError(f"need more than k={k} points for KNN pairs, got {n}")
     points = np.ascontiguousarray(points, dtype=np.float64)
-    threads = os.cpu_count() or 1
+    threads = usable_cpus()
     _, neighbours = napf.KDT(points, nthread=threads).knn_search(points, k + 1, nthread=threads)
     knn = neighbours[:, 1:].astype(np.int32)
     # A point is its own nearest (distance 0) unless a duplicate shares its position; only

@@ -31,7 +31,6 @@ analysed matrix copy-on-write.
 from __future__ import annotations
 
 import multiprocessing
-import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -39,6 +38,8 @@ import numpy as np
 import scipy.sparse as sp
 from cvxopt import cholmod, matrix, spmatrix
 from scipy.sparse.csgraph import connected_components
+
+from datagen.cpus import usable_cpus
 
 # Fraction of the way to the boundary of the box (or of the dual cone) a step may go.
 _STEP_TO_BOUNDARY = 0.99
@@ -144,7 +145,7 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     free = np.setdiff1d(np.arange(n), handles)
     A_ff, coupling = _free_problem(A, handles, free)
     if workers is None:
-        workers = _usable_cpus() if len(free) >= _PARALLEL_MIN_FREE else 1
+        workers = _worker_count() if len(free) >= _PARALLEL_MIN_FREE else 1
     x, iterations, residual, converged = _solve_handles(A_ff, coupling, tol, max_iter,
                                                         min(workers, count))
     if not converged.all():
@@ -187,13 +188,11 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
     return np.array(weights), np.array(steps), np.array(moved), np.array(converged)
 
 
-def _usable_cpus() -> int:
+def _worker_count() -> int:
     """CPUs this process may run on, or 1 where worker processes cannot be forked."""
     if "fork" not in multiprocessing.get_all_start_methods():
         return 1
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return os.cpu_count() or 1
+    return usable_cpus()
 
 
 _worker_problem: tuple = ()
