@@ -67,7 +67,7 @@ _PARALLEL_MIN_FREE = 500
 _SCREEN_STEPS = 8
 _DECAY = 0.75
 _ZERO_CANDIDATE = 0.05
-_SUPPORT_MARGIN = 4
+_SUPPORT_MARGIN = 3
 _REGROW = 2
 _SUPPORT_ROUNDS = 3
 _MAX_SUPPORT_FRACTION = 0.9
@@ -127,9 +127,9 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     A handle has converged when its last interior-point step moved no weight by more than
     `tol` and the mean complementarity product is below tol^2: the iterates then approach the
     solution geometrically, so the remaining error is of the order of the last step (measured
-    on a 4k-vertex anny body: tol 1e-5 leaves 5e-5 raw and 8e-5 normalized from a 1e-12
-    Clarabel solve, igl.bbw 6e-5). A weight fixed at zero by the support reduction is exactly
-    zero, and stays there only if no energy gradient beyond 0.1 tol A_ii pulls it up.
+    on a 4k-vertex anny body: tol 1e-5 leaves 3e-5 raw from a 1e-8 solve). A weight fixed at
+    zero by the support reduction is exactly zero, and stays there only if no energy gradient
+    beyond 0.1 tol A_ii pulls it up.
 
     `workers` processes (forked, so not on Windows) solve the handles in parallel; None uses
     every CPU this process may run on when there are at least 500 free vertices and fork is
@@ -250,8 +250,10 @@ def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
     their multipliers (degenerate zeros): they only halve per step. After the screening steps
     they are recognizable by that decay, and fixing them at zero leaves a smaller problem that
     converges in a few steps (measured on a 4k-vertex anny body: 8 + 5-9 steps against 16-20,
-    on 16-69% of the vertices; 4 of 16 handles needed a second round). The result is accepted
-    only if the fixed zeros pass the optimality check of the full problem.
+    on 15-68% of the vertices; 8 of 16 handles needed a second round or a third). The result
+    is accepted only if the fixed zeros pass the optimality check of the full problem. A
+    margin of 3 rings is the measured compromise: 2 let errors of 1.6e-4 through on the body,
+    4 makes the supports of point-cloud operators (90 entries per row of A) needlessly large.
     """
     x = screened.point[0]
     keep = _grown(rings, ~((x < _DECAY * screened.previous) & (x < _ZERO_CANDIDATE)),

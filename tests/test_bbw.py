@@ -131,7 +131,7 @@ def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
         bbw_weights(sp.csr_matrix(np.ones((4, 4))), np.array([0]))
 
 
-@pytest.mark.parametrize("margin", [4, 0])
+@pytest.mark.parametrize("margin", [3, 0])
 def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.MonkeyPatch,
                                            margin: int) -> None:
     # margin 0 keeps too few vertices free, so the optimality check must grow the support.
