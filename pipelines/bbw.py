@@ -275,8 +275,7 @@ def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
         if not wrong.any():
             return weights, steps, run.moved, True
         keep |= _grown(rings, wrong, _REGROW)
-    if steps >= max_iter:
-        return np.clip(x, 0.0, 1.0), steps, screened.moved, False
+    # With the budget spent this takes no step and reports the screened point unconverged.
     return _interior_point(A, f, screened.point, system, tol, max_iter - steps).result(steps)
 
 

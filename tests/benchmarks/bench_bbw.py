@@ -33,6 +33,7 @@ sys.path.insert(0, str(REPO))
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
+from datagen.cpus import usable_cpus  # noqa: E402
 from pipelines.bbw import solve_bbw  # noqa: E402
 from pipelines.handles import farthest_point_handles  # noqa: E402
 
@@ -134,7 +135,7 @@ def run(shape: str, handle_count: int, seed: int, tight: bool) -> None:
     print(f"  igl.bbw        {igl_seconds:8.2f} s   (one process)")
     print(f"  pipelines.bbw  {serial_seconds:8.2f} s   one process; ratio "
           f"{igl_seconds / serial_seconds:.2f} x   (A = L M^-1 L built inside the timing)")
-    print(f"  pipelines.bbw  {ours_seconds:8.2f} s   {len(os.sched_getaffinity(0))} processes "
+    print(f"  pipelines.bbw  {ours_seconds:8.2f} s   {usable_cpus()} processes "
           f"(the default); ratio {igl_seconds / ours_seconds:.2f} x")
     print(f"  max |dw| after normalization: {difference:.2e}")
     print(f"  igl.bbw largest bound violation: {igl_violation:.2e}")
