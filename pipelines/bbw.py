@@ -20,12 +20,14 @@ factors A_FF + D for a diagonal D, one sparsity pattern, so CHOLMOD's symbolic a
 reducing ordering, supernodes) runs once and a step costs one numeric factorization (through
 cvxopt's CHOLMOD binding, which, unlike cholespy, separates the two) and a few solves:
 Gondzio's centrality correctors reuse the factorization to lengthen the step (about a fifth fewer
-steps on the body). After 8 steps the degenerate zeros show by their decay; they are fixed at
-zero and the rest, the weight's support with a margin, is solved again from that point, which
-converges in a few steps on a smaller matrix. That result is kept only if the fixed zeros pass
-the full problem's optimality check (else the support grows). Handles are independent, so
-large problems are split over worker processes forked from the caller, which share the
-analysed matrix copy-on-write.
+steps on the body). Late in the iteration the weights converge linearly at a steady rate, so an
+extrapolation of the last two iterates, not the iterate itself, is the answer and what the
+stopping test watches (about a tenth fewer steps). After 8 steps the degenerate zeros show by
+their decay; they are fixed at zero and the rest, the weight's support with a margin, is solved
+again from that point, which converges in a few steps on a smaller matrix. That result is kept
+only if the fixed zeros pass the full problem's optimality check (else the support grows).
+Handles are independent, so large problems are split over worker processes forked from the
+caller, which share the analysed matrix copy-on-write.
 """
 
 from __future__ import annotations
@@ -71,8 +73,13 @@ _SUPPORT_MARGIN = 3
 _REGROW = 2
 _SUPPORT_ROUNDS = 3
 _MAX_SUPPORT_FRACTION = 0.9
-# A zero weight is optimal when its gradient is above -_KKT_SLACK * tol * A_ii.
+# A zero weight is optimal when its gradient is above -_KKT_SLACK * tol * A_ii. The screened
+# zeros that already fail that test with the rest of the zeros in place are suspects: the vertices
+# within _SUSPECT_MARGIN rings of them stay in the support from the start.
 _KKT_SLACK = 0.1
+_SUSPECT_MARGIN = 3
+# The convergence rate assumed by the extrapolation is capped at this (early steps are erratic).
+_MAX_RATE = 0.8
 
 
 class BBWConvergenceError(RuntimeError):
@@ -87,7 +94,8 @@ class BBWSolution:
     ----------
     weights : [n, h] weights in [0, 1], one column per handle, before row normalization.
     iterations : [h] interior-point steps each handle needed.
-    residual : [h] the largest weight change of each handle's last step (<= tol).
+    residual : [h] how much each handle's (extrapolated) weights changed in its last step
+        (<= tol).
     """
 
     weights: np.ndarray
@@ -124,12 +132,12 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
               max_iter: int = 100, workers: int | None = None) -> BBWSolution:
     """Solve libigl's per-handle BBW quadratic programs (no normalization).
 
-    A handle has converged when its last interior-point step moved no weight by more than
-    `tol` and the mean complementarity product is below tol^2: the iterates then approach the
-    solution geometrically, so the remaining error is of the order of the last step (measured
-    on a 4k-vertex anny body: tol 1e-5 leaves 3e-5 raw from a 1e-8 solve). A weight fixed at
-    zero by the support reduction is exactly zero, and stays there only if no energy gradient
-    beyond 0.1 tol A_ii pulls it up.
+    The iterates approach the solution geometrically, so each step extrapolates the last two
+    to their limit. A handle has converged when that estimate changed by at most `tol` in the
+    last step and the mean complementarity product is below tol^2; the remaining error is then
+    of the order of tol (measured on a 4k-vertex anny body and capsules: tol 1e-5 leaves
+    4e-6 to 2e-5 raw from a 1e-9 solve). A weight fixed at zero by the support reduction is
+    exactly zero, and stays there only if no energy gradient beyond 0.1 tol A_ii pulls it up.
 
     `workers` processes (forked, so not on Windows) solve the handles in parallel; None uses
     every CPU this process may run on when there are at least 500 free vertices and fork is
@@ -227,18 +235,19 @@ def _solve_handle(problem: tuple, col: int) -> tuple[np.ndarray, int, float, boo
 
 @dataclass(frozen=True)
 class _Progress:
-    """Where an interior-point run stopped: point = (x, t, z, s), x before the last step."""
+    """Where an interior-point run stopped: point = (x, t, z, s), x before the last step,
+    the extrapolated weights (in the box) and how much they changed in the last step."""
 
     point: tuple[np.ndarray, ...]
     previous: np.ndarray
+    estimate: np.ndarray
+    change: float
     steps: int
-    moved: float
     converged: bool
 
     def result(self, steps_before: int = 0) -> tuple[np.ndarray, int, float, bool]:
-        """Weights clipped to the box, total steps, last step size, convergence."""
-        return (np.clip(self.point[0], 0.0, 1.0), steps_before + self.steps, self.moved,
-                self.converged)
+        """Extrapolated weights, total steps, their last change, convergence."""
+        return self.estimate, steps_before + self.steps, self.change, self.converged
 
 
 def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
@@ -249,15 +258,21 @@ def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
     The slow part of the interior-point iteration is the weights that vanish together with
     their multipliers (degenerate zeros): they only halve per step. After the screening steps
     they are recognizable by that decay, and fixing them at zero leaves a smaller problem that
-    converges in a few steps (measured on a 4k-vertex anny body: 8 + 5-9 steps against 16-20,
-    on 15-68% of the vertices; 8 of 16 handles needed a second round or a third). The result
-    is accepted only if the fixed zeros pass the optimality check of the full problem. A
-    margin of 3 rings is the measured compromise: 2 let errors of 1.6e-4 through on the body,
-    4 makes the supports of point-cloud operators (90 entries per row of A) needlessly large.
+    converges in a few steps. The result is accepted only if the fixed zeros pass the
+    optimality check of the full problem. That check cannot see a small smooth lobe of weight
+    taken away (its gradient is below the solver's noise), so the zeros that fail it already
+    at the screened point, with the other zeros in place, keep their neighbourhood free from
+    the start: on a 4k-vertex anny body this cut the largest error from 2.3e-4 to 8e-6 and
+    left no handle needing a second round (8 + 6-12 steps on 34-80% of the vertices, against
+    8 + 5-9 on 15-68% and up to three rounds without). A margin of 3 rings is the measured
+    compromise: 2 let errors of 1.6e-4 through on the body, 4 makes the supports of
+    point-cloud operators (90 entries per row of A) needlessly large.
     """
     x = screened.point[0]
     keep = _grown(rings, ~((x < _DECAY * screened.previous) & (x < _ZERO_CANDIDATE)),
                   _SUPPORT_MARGIN)
+    suspects = ~keep & _wants_weight(A, f, np.where(keep, x, 0.0), tol)
+    keep |= _grown(rings, suspects, _SUSPECT_MARGIN)
     steps = screened.steps
     for _ in range(_SUPPORT_ROUNDS):
         if keep.sum() > _MAX_SUPPORT_FRACTION * len(x) or steps >= max_iter:
@@ -270,10 +285,10 @@ def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
         if not run.converged:
             break
         weights = np.zeros(len(x))
-        weights[support] = np.clip(run.point[0], 0.0, 1.0)
+        weights[support] = run.estimate
         wrong = ~keep & _wants_weight(A, f, weights, tol)
         if not wrong.any():
-            return weights, steps, run.moved, True
+            return weights, steps, run.change, True
         keep |= _grown(rings, wrong, _REGROW)
     # With the budget spent this takes no step and reports the screened point unconverged.
     return _interior_point(A, f, screened.point, system, tol, max_iter - steps).result(steps)
@@ -312,11 +327,18 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ..
     The primal slack t = 1 - x is kept as its own variable so that weights near 1 keep their
     precision. z and s are the multipliers of x >= 0 and t >= 0. `system` must factor
     A + diag(d).
+
+    Near the solution the degenerate zeros shrink like sqrt(mu), so the iterates converge
+    linearly at a steady rate r (0.35-0.45 measured). Each step therefore extrapolates
+    x + (x - x_previous) r / (1 - r), with r the ratio of the last two step sizes, and the run
+    stops when that estimate, not x, stops moving: 1-4 steps sooner than waiting for x (on a
+    capsule, 10 instead of 14 steps for a handle, with the same error).
     """
     x, t, z, s = point
-    previous = x
-    mu, moved, steps = _mean_complementarity(point), np.inf, 0
-    while steps < max_steps and not _converged(moved, mu, tol):
+    previous, estimate = x, np.clip(x, 0.0, 1.0)
+    mu, steps = _mean_complementarity(point), 0
+    moved = change = np.inf
+    while steps < max_steps and not _converged(change, mu, tol):
         steps += 1
         point = (x, t, z, s)
         dual = A @ x + f - z + s
@@ -331,9 +353,14 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ..
         alpha = min(1.0, _STEP_TO_BOUNDARY * alpha)
         previous = x
         x, t, z, s = _stepped(point, direction, alpha)
-        moved = alpha * np.abs(direction[0]).max()
+        last, moved = moved, alpha * np.abs(direction[0]).max()
+        rate = min(moved / last, _MAX_RATE) if last > 0 else 0.0
+        extrapolated = np.clip(x + (x - previous) * (rate / (1.0 - rate)), 0.0, 1.0)
+        change = np.abs(extrapolated - estimate).max() if steps > 1 else np.inf
+        estimate = extrapolated
         mu = _mean_complementarity((x, t, z, s))
-    return _Progress((x, t, z, s), previous, steps, moved, _converged(moved, mu, tol))
+    return _Progress((x, t, z, s), previous, estimate, change, steps,
+                     _converged(change, mu, tol))
 
 
 def _centrality_correctors(system: _ShiftedCholesky, point: tuple[np.ndarray, ...],
@@ -387,9 +414,10 @@ def _step_length(point: tuple[np.ndarray, ...], direction: tuple[np.ndarray, ...
     return alpha
 
 
-def _converged(moved: float, mu: float, tol: float) -> bool:
-    """The last step moved no weight by more than tol and complementarity is below tol^2."""
-    return moved <= tol and mu <= tol * tol
+def _converged(change: float, mu: float, tol: float) -> bool:
+    """The last step changed no extrapolated weight by more than tol and complementarity is
+    below tol^2."""
+    return change <= tol and mu <= tol * tol
 
 
 def _newton_direction(system: _ShiftedCholesky, dual: np.ndarray,

@@ -91,6 +91,18 @@ def test_step_budget_exhaustion_is_an_error(problem, workers: int) -> None:
         solve_bbw(A, handles, max_iter=2, workers=workers)
 
 
+def test_extrapolation_stops_sooner_at_the_same_accuracy(problem, monkeypatch) -> None:
+    A, handles = problem
+    exact = solve_bbw(A, handles, tol=1e-9).weights
+    extrapolated = solve_bbw(A, handles)
+    # A rate cap of 0 turns the extrapolation off: the estimate is the iterate itself.
+    monkeypatch.setattr(bbw_module, "_MAX_RATE", 0.0)
+    plain = solve_bbw(A, handles)
+    assert extrapolated.iterations.sum() < plain.iterations.sum()
+    assert np.abs(extrapolated.weights - exact).max() <= 3e-5
+    assert np.abs(plain.weights - exact).max() <= 3e-5
+
+
 def test_scaling_the_energy_does_not_change_the_weights(problem) -> None:
     A, handles = problem
     np.testing.assert_allclose(bbw_weights(1e6 * A, handles), bbw_weights(A, handles),
@@ -134,8 +146,10 @@ def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
 @pytest.mark.parametrize("margin", [3, 0])
 def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.MonkeyPatch,
                                            margin: int) -> None:
-    # margin 0 keeps too few vertices free, so the optimality check must grow the support.
+    # margin 0 (around the decaying weights and the suspects) keeps too few vertices free, so
+    # the optimality check must grow the support.
     monkeypatch.setattr(bbw_module, "_SUPPORT_MARGIN", margin)
+    monkeypatch.setattr(bbw_module, "_SUSPECT_MARGIN", margin)
     V, T = long_mesh
     A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
     solution = solve_bbw(A, handles)
