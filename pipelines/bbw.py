@@ -173,27 +173,53 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
     Returns per handle (rows of the first array): the free weights, steps taken, last step
     size and whether it converged.
     """
-    system = _ShiftedCholesky(A_ff)
+    energy = _ShiftedCholesky(A_ff)
     try:
-        system.factor(np.zeros(A_ff.shape[0]))
+        energy.factor(np.zeros(A_ff.shape[0]))
     except ArithmeticError as err:
         raise ValueError("A is not positive definite on the non-handle vertices: every "
                          "connected part of the shape needs a handle (or add eps * I to A)"
                          ) from err
-    start = system.solve(-coupling)
     rings = sp.csr_matrix((np.ones(A_ff.nnz), A_ff.indices, A_ff.indptr), shape=A_ff.shape)
-    problem = (A_ff, rings, coupling, start, system, tol, max_iter)
+    problem = _Problem(A_ff, rings, coupling, energy.solve(-coupling), energy,
+                       _ShiftedCholesky(A_ff), tol, max_iter)
     columns = range(coupling.shape[1])
     if workers > 1:
-        # Forked workers inherit `problem` (CHOLMOD's analysis included) without pickling it.
+        # Forked workers inherit `problem` (CHOLMOD's analyses and the energy's factor
+        # included) without pickling it.
         with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("fork"),
                                  initializer=_set_worker_problem,
-                                 initargs=problem) as pool:
+                                 initargs=(problem,)) as pool:
             solved = list(pool.map(_solve_worker_handle, columns))
     else:
         solved = [_solve_handle(problem, col) for col in columns]
     weights, steps, moved, converged = zip(*solved, strict=True)
     return np.array(weights), np.array(steps), np.array(moved), np.array(converged)
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """What every handle's solve shares.
+
+    Attributes
+    ----------
+    A : A_FF, scaled to unit mean diagonal.
+    rings : A_FF's sparsity pattern (ones), to grow vertex sets by rings.
+    coupling : [n_free, h] A_FH, one column per handle (the linear terms).
+    start : [n_free, h] the unconstrained minimizers, -A_FF^-1 A_FH.
+    energy : A_FF's own factorization (no shift), kept for the optimality checks.
+    system : a second analysis of A_FF, refactored with each interior-point step's shift.
+    tol, max_iter : as in `solve_bbw`.
+    """
+
+    A: sp.csr_matrix
+    rings: sp.csr_matrix
+    coupling: np.ndarray
+    start: np.ndarray
+    energy: _ShiftedCholesky
+    system: _ShiftedCholesky
+    tol: float
+    max_iter: int
 
 
 def _worker_count() -> int:
@@ -203,10 +229,10 @@ def _worker_count() -> int:
     return usable_cpus()
 
 
-_worker_problem: tuple = ()
+_worker_problem: _Problem | None = None
 
 
-def _set_worker_problem(*problem: object) -> None:
+def _set_worker_problem(problem: _Problem) -> None:
     """Worker-process initializer: keep the shared problem for `_solve_worker_handle`."""
     global _worker_problem
     _worker_problem = problem
@@ -217,20 +243,19 @@ def _solve_worker_handle(col: int) -> tuple[np.ndarray, int, float, bool]:
     return _solve_handle(_worker_problem, col)
 
 
-def _solve_handle(problem: tuple, col: int) -> tuple[np.ndarray, int, float, bool]:
-    """One handle's solve; problem = (A_ff, rings, coupling, start, system, tol, max_iter),
-    where rings is A_ff's sparsity pattern.
+def _solve_handle(problem: _Problem, col: int) -> tuple[np.ndarray, int, float, bool]:
+    """One handle's solve.
 
-    Returns the weights clipped to the box, the interior-point steps taken (on every phase),
-    the largest weight change of the last step and whether the solve converged.
+    Returns the weights in the box, the interior-point steps taken (on every phase), how much
+    the weights changed in the last step and whether the solve converged.
     """
-    A, rings, coupling, start, system, tol, max_iter = problem
-    f = coupling[:, col]
-    screened = _interior_point(A, f, _start_point(A, f, start[:, col]), system, tol,
-                               min(max_iter, _SCREEN_STEPS))
-    if screened.converged or screened.steps >= max_iter:
+    A, f = problem.A, problem.coupling[:, col]
+    screened = _interior_point(A, f, _start_point(A, f, problem.start[:, col]),
+                               problem.system, problem.tol,
+                               min(problem.max_iter, _SCREEN_STEPS))
+    if screened.converged or screened.steps >= problem.max_iter:
         return screened.result()
-    return _solve_on_support(A, rings, f, screened, system, tol, max_iter)
+    return _solve_on_support(problem, f, screened)
 
 
 @dataclass(frozen=True)
@@ -250,28 +275,30 @@ class _Progress:
         return self.estimate, steps_before + self.steps, self.change, self.converged
 
 
-def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
-                      screened: _Progress, system: _ShiftedCholesky, tol: float,
-                      max_iter: int) -> tuple[np.ndarray, int, float, bool]:
+def _solve_on_support(problem: _Problem, f: np.ndarray,
+                      screened: _Progress) -> tuple[np.ndarray, int, float, bool]:
     """Finish a handle on the vertices that may carry weight, with the rest fixed at zero.
 
     The slow part of the interior-point iteration is the weights that vanish together with
     their multipliers (degenerate zeros): they only halve per step. After the screening steps
     they are recognizable by that decay, and fixing them at zero leaves a smaller problem that
-    converges in a few steps. The result is accepted only if the fixed zeros pass the
-    optimality check of the full problem. That check cannot see a small smooth lobe of weight
-    taken away (its gradient is below the solver's noise), so the zeros that fail it already
-    at the screened point, with the other zeros in place, keep their neighbourhood free from
-    the start: on a 4k-vertex anny body this cut the largest error from 2.3e-4 to 8e-6 and
-    left no handle needing a second round (8 + 6-12 steps on 34-80% of the vertices, against
-    8 + 5-9 on 15-68% and up to three rounds without). A margin of 3 rings is the measured
-    compromise: 2 let errors of 1.6e-4 through on the body, 4 makes the supports of
+    converges in a few steps. The result is accepted only if the fixed zeros pass the full
+    problem's optimality checks: no gradient pulls a weight up (`_wants_weight`) and no smooth
+    lobe of weight is missing (`_under_a_lobe`); else the support grows around the failures.
+    The gradient test also runs at the screened point, with the other zeros in place, and the
+    zeros that already fail it keep their neighbourhood free from the start. Measured on three
+    4k-vertex anny bodies, the two additions cut the largest error from 2.3e-4 and 8.8e-4 to
+    8e-6 and 3.2e-5, at the same number of steps (8 + 6-12 on 34-80% of the vertices, against
+    8 + 5-9 on 15-68% in up to three rounds without the suspects). A margin of 3 rings is the
+    measured compromise: 2 let errors of 1.6e-4 through on the body, 4 makes the supports of
     point-cloud operators (90 entries per row of A) needlessly large.
     """
+    A, rings, tol, max_iter = problem.A, problem.rings, problem.tol, problem.max_iter
     x = screened.point[0]
     keep = _grown(rings, ~((x < _DECAY * screened.previous) & (x < _ZERO_CANDIDATE)),
                   _SUPPORT_MARGIN)
-    suspects = ~keep & _wants_weight(A, f, np.where(keep, x, 0.0), tol)
+    suspects = ~keep & _wants_weight(A, _cleaned_gradient(A, f, np.where(keep, x, 0.0), tol),
+                                     tol)
     keep |= _grown(rings, suspects, _SUSPECT_MARGIN)
     steps = screened.steps
     for _ in range(_SUPPORT_ROUNDS):
@@ -286,12 +313,15 @@ def _solve_on_support(A: sp.csr_matrix, rings: sp.csr_matrix, f: np.ndarray,
             break
         weights = np.zeros(len(x))
         weights[support] = run.estimate
-        wrong = ~keep & _wants_weight(A, f, weights, tol)
+        gradient = _cleaned_gradient(A, f, weights, tol)
+        wrong = (~keep & _wants_weight(A, gradient, tol)) | _under_a_lobe(
+            problem.energy, gradient, ~keep, tol)
         if not wrong.any():
             return weights, steps, run.change, True
         keep |= _grown(rings, wrong, _REGROW)
     # With the budget spent this takes no step and reports the screened point unconverged.
-    return _interior_point(A, f, screened.point, system, tol, max_iter - steps).result(steps)
+    return _interior_point(A, f, screened.point, problem.system, tol,
+                           max_iter - steps).result(steps)
 
 
 def _grown(rings: sp.csr_matrix, mask: np.ndarray, count: int) -> np.ndarray:
@@ -301,13 +331,34 @@ def _grown(rings: sp.csr_matrix, mask: np.ndarray, count: int) -> np.ndarray:
     return mask
 
 
-def _wants_weight(A: sp.csr_matrix, f: np.ndarray, weights: np.ndarray,
-                  tol: float) -> np.ndarray:
+def _cleaned_gradient(A: sp.csr_matrix, f: np.ndarray, weights: np.ndarray,
+                      tol: float) -> np.ndarray:
+    """The energy's gradient at the weights with the values below tol set to zero (the raw
+    interior-point values hide real violations of optimality behind their noise)."""
+    return A @ np.where(weights < tol, 0.0, weights) + f
+
+
+def _wants_weight(A: sp.csr_matrix, gradient: np.ndarray, tol: float) -> np.ndarray:
     """Vertices where raising the weight from zero would lower the energy: a negative
-    gradient, beyond the solver's noise, at the weights with values below tol set to zero
-    (the raw interior-point values hide real violations behind their noise)."""
-    gradient = A @ np.where(weights < tol, 0.0, weights) + f
+    gradient beyond the solver's noise."""
     return gradient < -_KKT_SLACK * tol * A.diagonal()
+
+
+def _under_a_lobe(energy: _ShiftedCholesky, gradient: np.ndarray, zeros: np.ndarray,
+                  tol: float) -> np.ndarray:
+    """Fixed zeros that a smooth lobe of weight would cover: where A^-1, applied to the pull
+    max(-gradient, 0) on the zeros, exceeds tol.
+
+    A smooth lobe taken away leaves a gradient far below the solver's noise (the energy is
+    nearly flat along smooth functions), so `_wants_weight` sees at most a vertex of it; A^-1
+    amplifies the pull back to the lobe's size and extent, over-estimating it since it
+    ignores the bounds (measured on a 4k-vertex anny body: 2e-2 for a lobe of 9e-4 that had
+    left an error of 9e-4, and no vertex flagged on the other 15 handles).
+    """
+    pull = np.where(zeros, np.maximum(-gradient, 0.0), 0.0)
+    if not pull.any():
+        return np.zeros_like(zeros)
+    return zeros & (energy.solve(pull) > tol)
 
 
 def _start_point(A: sp.csr_matrix, f: np.ndarray,

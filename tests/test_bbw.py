@@ -170,10 +170,33 @@ def test_optimality_check_flags_a_weight_taken_away(long_mesh) -> None:
     weights, f = all_weights[:, col], coupling[:, col]
     zeros = weights == 0
     assert zeros.any()
-    assert not (bbw_module._wants_weight(A_ff, f, weights, 1e-5) & zeros).any()
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not (bbw_module._wants_weight(A_ff, gradient, 1e-5) & zeros).any()
     taken = np.flatnonzero((weights > 0.2) & (weights < 0.8))[0]
     weights[taken] = 0.0
-    assert bbw_module._wants_weight(A_ff, f, weights, 1e-5)[taken]
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert bbw_module._wants_weight(A_ff, gradient, 1e-5)[taken]
+
+
+def test_lobe_check_sees_the_thin_edge_of_a_support_taken_away(long_mesh) -> None:
+    V, T = long_mesh
+    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+    free = np.setdiff1d(np.arange(len(V)), handles)
+    A_ff, coupling = bbw_module._free_problem(A, handles, free)
+    energy = bbw_module._ShiftedCholesky(A_ff)
+    energy.factor(np.zeros(len(free)))
+    all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
+    col = int(np.argmax((all_weights == 0).sum(axis=0)))
+    weights, f = all_weights[:, col], coupling[:, col]
+    zeros = weights == 0
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not bbw_module._under_a_lobe(energy, gradient, zeros, 1e-5).any()
+    edge = (weights > 1e-4) & (weights < 1e-2)
+    assert edge.sum() > 10
+    taken = np.where(edge, 0.0, weights)
+    gradient = bbw_module._cleaned_gradient(A_ff, f, taken, 1e-5)
+    flagged = bbw_module._under_a_lobe(energy, gradient, zeros | edge, 1e-5)
+    assert flagged[edge].mean() > 0.5 and not flagged[~(zeros | edge)].any()
 
 
 def test_rings_grow_along_the_sparsity_graph() -> None:
