@@ -455,14 +455,13 @@ def _mean_complementarity(point: tuple[np.ndarray, ...]) -> float:
 
 
 def _step_length(point: tuple[np.ndarray, ...], direction: tuple[np.ndarray, ...]) -> float:
-    """The largest alpha <= 1 keeping x, t, z and s non-negative along the direction."""
-    alpha = 1.0
-    for value, change in zip(point, (direction[0], -direction[0], *direction[1:]),
-                             strict=True):
-        shrinking = change < 0
-        if shrinking.any():
-            alpha = min(alpha, float((-value[shrinking] / change[shrinking]).min()))
-    return alpha
+    """The largest alpha <= 1 keeping x, t, z and s non-negative along the direction: one
+    over the largest relative decrease -change / value (the point is strictly inside)."""
+    x, t, z, s = point
+    dx, dz, ds = direction
+    fastest = max(-float((dx / x).min()), float((dx / t).max()), -float((dz / z).min()),
+                  -float((ds / s).min()))
+    return 1.0 if fastest <= 1.0 else 1.0 / fastest
 
 
 def _converged(change: float, mu: float, tol: float) -> bool:

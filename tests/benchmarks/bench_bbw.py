@@ -10,6 +10,10 @@ igl.bbw is not exact on sliver-rich meshes.
 
     .venv/bin/python tests/benchmarks/bench_bbw.py --shape body --handles 16
     .venv/bin/python tests/benchmarks/bench_bbw.py --shape capsule
+    .venv/bin/python tests/benchmarks/bench_bbw.py --mesh-cache /tmp/bbw-meshes
+
+fTetWild's meshes differ from run to run, and igl.bbw's time with them (8.8 to 21 s on the
+body): --mesh-cache keeps the first run's meshes so later runs compare code on the same ones.
 """
 
 from __future__ import annotations
@@ -61,7 +65,21 @@ def capsule_surface() -> tuple[np.ndarray, np.ndarray]:
     return mesh.vertices, mesh.faces
 
 
-def tet_mesh(shape: str) -> tuple[np.ndarray, np.ndarray]:
+def tet_mesh(shape: str, cache: Path | None) -> tuple[np.ndarray, np.ndarray]:
+    """The shape's tet mesh: from the cache directory if it holds one, else made by fTetWild
+    (and saved there)."""
+    cached = cache / f"{shape}.npz" if cache else None
+    if cached and cached.exists():
+        with np.load(cached) as saved:
+            return saved["V"], saved["T"]
+    V, T = tetwild(shape)
+    if cached:
+        cache.mkdir(parents=True, exist_ok=True)
+        np.savez(cached, V=V, T=T)
+    return V, T
+
+
+def tetwild(shape: str) -> tuple[np.ndarray, np.ndarray]:
     """fTetWild tet mesh of the shape, run in a scratch directory (it writes files there)."""
     V, F = body_surface() if shape == "body" else capsule_surface()
     here = os.getcwd()
@@ -103,10 +121,10 @@ def tight_reference(A: sp.csr_matrix, handles: np.ndarray) -> np.ndarray:
     return weights
 
 
-def run(shape: str, handle_count: int, seed: int, tight: bool) -> None:
+def run(shape: str, handle_count: int, seed: int, tight: bool, cache: Path | None) -> None:
     """Time both solvers on one shape and print the figures."""
     start = time.perf_counter()
-    V, T = tet_mesh(shape)
+    V, T = tet_mesh(shape, cache)
     print(f"[{shape}] tet mesh: {len(V)} vertices, {len(T)} tets "
           f"({time.perf_counter() - start:.1f} s)")
     handles = farthest_point_handles(V, handle_count, seed)
@@ -156,9 +174,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the first FPS handle")
     parser.add_argument("--tight-reference", action="store_true",
                         help="also compare with Clarabel at a 1e-12 gap (adds about a minute)")
+    parser.add_argument("--mesh-cache", type=Path, metavar="DIR",
+                        help="load the tet meshes from DIR if there, else save them there")
     args = parser.parse_args()
     for shape in ("body", "capsule") if args.shape == "both" else (args.shape,):
-        run(shape, args.handles, args.seed, args.tight_reference)
+        run(shape, args.handles, args.seed, args.tight_reference, args.mesh_cache)
 
 
 if __name__ == "__main__":
