@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -250,7 +250,7 @@ def _solve_handle(problem: _Problem, col: int) -> tuple[np.ndarray, int, float, 
     the weights changed in the last step and whether the solve converged.
     """
     A, f = problem.A, problem.coupling[:, col]
-    screened = _interior_point(A, f, _start_point(A, f, problem.start[:, col]),
+    screened = _interior_point(A, f, _started(_start_point(A, f, problem.start[:, col])),
                                problem.system, problem.tol,
                                min(problem.max_iter, _SCREEN_STEPS))
     if screened.converged or screened.steps >= problem.max_iter:
@@ -260,19 +260,27 @@ def _solve_handle(problem: _Problem, col: int) -> tuple[np.ndarray, int, float, 
 
 @dataclass(frozen=True)
 class _Progress:
-    """Where an interior-point run stopped: point = (x, t, z, s), x before the last step,
-    the extrapolated weights (in the box) and how much they changed in the last step."""
+    """Where an interior-point run stands: point = (x, t, z, s), x before the last step, the
+    extrapolated weights (in the box), the last step's size, how much the extrapolated
+    weights changed in it, and the steps taken so far."""
 
     point: tuple[np.ndarray, ...]
     previous: np.ndarray
     estimate: np.ndarray
+    moved: float
     change: float
     steps: int
     converged: bool
 
-    def result(self, steps_before: int = 0) -> tuple[np.ndarray, int, float, bool]:
-        """Extrapolated weights, total steps, their last change, convergence."""
-        return self.estimate, steps_before + self.steps, self.change, self.converged
+    def result(self) -> tuple[np.ndarray, int, float, bool]:
+        """Extrapolated weights, steps, their last change, convergence."""
+        return self.estimate, self.steps, self.change, self.converged
+
+
+def _started(point: tuple[np.ndarray, ...], steps: int = 0) -> _Progress:
+    """A run about to start from point, after `steps` steps spent elsewhere."""
+    return _Progress(point, point[0], np.clip(point[0], 0.0, 1.0), np.inf, np.inf, steps,
+                     False)
 
 
 def _solve_on_support(problem: _Problem, f: np.ndarray,
@@ -306,9 +314,10 @@ def _solve_on_support(problem: _Problem, f: np.ndarray,
             break
         support = np.flatnonzero(keep)
         A_ss = A[support][:, support].tocsr()
-        run = _interior_point(A_ss, f[support], tuple(v[support] for v in screened.point),
-                              _ShiftedCholesky(A_ss), tol, max_iter - steps)
-        steps += run.steps
+        run = _interior_point(A_ss, f[support],
+                              _started(tuple(v[support] for v in screened.point), steps),
+                              _ShiftedCholesky(A_ss), tol, max_iter)
+        steps = run.steps
         if not run.converged:
             break
         weights = np.zeros(len(x))
@@ -319,9 +328,10 @@ def _solve_on_support(problem: _Problem, f: np.ndarray,
         if not wrong.any():
             return weights, steps, run.change, True
         keep |= _grown(rings, wrong, _REGROW)
-    # With the budget spent this takes no step and reports the screened point unconverged.
-    return _interior_point(A, f, screened.point, problem.system, tol,
-                           max_iter - steps).result(steps)
+    # The full iteration goes on from the screened point (with the budget spent, it takes no
+    # step and reports that point unconverged).
+    return _interior_point(A, f, replace(screened, steps=steps), problem.system, tol,
+                           max_iter).result()
 
 
 def _grown(rings: sp.csr_matrix, mask: np.ndarray, count: int) -> np.ndarray:
@@ -370,10 +380,11 @@ def _start_point(A: sp.csr_matrix, f: np.ndarray,
             np.maximum(-gradient, 0.0) + _START_DUAL)
 
 
-def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ...],
+def _interior_point(A: sp.csr_matrix, f: np.ndarray, progress: _Progress,
                     system: _ShiftedCholesky, tol: float, max_steps: int) -> _Progress:
     """min 1/2 x^T A x + f^T x s.t. 0 <= x <= 1 by Mehrotra's predictor-corrector method
-    with Gondzio's centrality correctors, from point = (x, t, z, s), for at most max_steps.
+    with Gondzio's centrality correctors, going on from progress (`_started` for a new run)
+    until it has taken max_steps in all.
 
     The primal slack t = 1 - x is kept as its own variable so that weights near 1 keep their
     precision. z and s are the multipliers of x >= 0 and t >= 0. `system` must factor
@@ -385,10 +396,10 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ..
     stops when that estimate, not x, stops moving: 1-4 steps sooner than waiting for x (on a
     capsule, 10 instead of 14 steps for a handle, with the same error).
     """
-    x, t, z, s = point
-    previous, estimate = x, np.clip(x, 0.0, 1.0)
-    mu, steps = _mean_complementarity(point), 0
-    moved = change = np.inf
+    x, t, z, s = progress.point
+    previous, estimate, moved, change = (progress.previous, progress.estimate, progress.moved,
+                                         progress.change)
+    mu, steps = _mean_complementarity(progress.point), progress.steps
     while steps < max_steps and not _converged(change, mu, tol):
         steps += 1
         point = (x, t, z, s)
@@ -407,10 +418,10 @@ def _interior_point(A: sp.csr_matrix, f: np.ndarray, point: tuple[np.ndarray, ..
         last, moved = moved, alpha * np.abs(direction[0]).max()
         rate = min(moved / last, _MAX_RATE) if last > 0 else 0.0
         extrapolated = np.clip(x + (x - previous) * (rate / (1.0 - rate)), 0.0, 1.0)
-        change = np.abs(extrapolated - estimate).max() if steps > 1 else np.inf
+        change = np.abs(extrapolated - estimate).max()
         estimate = extrapolated
         mu = _mean_complementarity((x, t, z, s))
-    return _Progress((x, t, z, s), previous, estimate, change, steps,
+    return _Progress((x, t, z, s), previous, estimate, moved, change, steps,
                      _converged(change, mu, tol))
 
 
