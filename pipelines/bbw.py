@@ -25,7 +25,8 @@ extrapolation of the last two iterates, not the iterate itself, is the answer an
 stopping test watches (about a tenth fewer steps). After 8 steps the degenerate zeros show by
 their decay; they are fixed at zero and the rest, the weight's support with a margin, is solved
 again from that point, which converges in a few steps on a smaller matrix. That result is kept
-only if the fixed zeros pass the full problem's optimality check (else the support grows).
+only if the fixed zeros pass the full problem's optimality checks, one for a pulling gradient
+and one for a missing smooth lobe of weight (else the support grows).
 Handles are independent, so large problems are split over worker processes forked from the
 caller, which share the analysed matrix copy-on-write.
 """
@@ -135,9 +136,10 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     The iterates approach the solution geometrically, so each step extrapolates the last two
     to their limit. A handle has converged when that estimate changed by at most `tol` in the
     last step and the mean complementarity product is below tol^2; the remaining error is then
-    of the order of tol (measured on a 4k-vertex anny body and capsules: tol 1e-5 leaves
-    4e-6 to 2e-5 raw from a 1e-9 solve). A weight fixed at zero by the support reduction is
-    exactly zero, and stays there only if no energy gradient beyond 0.1 tol A_ii pulls it up.
+    of the order of tol (measured on three 4k-vertex anny bodies and on capsules: tol 1e-5
+    leaves 4e-6 to 3.2e-5 raw from a 1e-9 solve). A weight fixed at zero by the support
+    reduction is exactly zero, and stays there only if no energy gradient beyond 0.1 tol A_ii
+    pulls it up and A^-1 of the pull on all fixed zeros adds at most tol to any of them.
 
     `workers` processes (forked, so not on Windows) solve the handles in parallel; None uses
     every CPU this process may run on when there are at least 500 free vertices and fork is
@@ -170,8 +172,8 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
                    workers: int) -> tuple[np.ndarray, ...]:
     """Interior-point solves of all handles, warm-started from the unconstrained solution.
 
-    Returns per handle (rows of the first array): the free weights, steps taken, last step
-    size and whether it converged.
+    Returns per handle (rows of the first array): the free weights, steps taken, the weights'
+    change in the last step and whether it converged.
     """
     energy = _ShiftedCholesky(A_ff)
     try:
@@ -294,7 +296,7 @@ def _solve_on_support(problem: _Problem, f: np.ndarray,
     problem's optimality checks: no gradient pulls a weight up (`_wants_weight`) and no smooth
     lobe of weight is missing (`_under_a_lobe`); else the support grows around the failures.
     The gradient test also runs at the screened point, with the other zeros in place, and the
-    zeros that already fail it keep their neighbourhood free from the start. Measured on three
+    zeros that already fail it keep their neighbourhood free from the start. Measured on two
     4k-vertex anny bodies, the two additions cut the largest error from 2.3e-4 and 8.8e-4 to
     8e-6 and 3.2e-5, at the same number of steps (8 + 6-12 on 34-80% of the vertices, against
     8 + 5-9 on 15-68% in up to three rounds without the suspects). A margin of 3 rings is the
