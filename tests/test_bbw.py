@@ -159,15 +159,22 @@ def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.Monkey
     assert np.abs(normalized(solution.weights) - normalized(reference)).max() <= 1e-4
 
 
-def test_optimality_check_flags_a_weight_taken_away(long_mesh) -> None:
+@pytest.fixture(scope="module")
+def sparse_handle(long_mesh) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """(A_FF, f, free weights) of the long capsule's handle with the most zeros fixed by the
+    support reduction, solved to 1e-8."""
     V, T = long_mesh
     A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
     free = np.setdiff1d(np.arange(len(V)), handles)
     A_ff, coupling = bbw_module._free_problem(A, handles, free)
     all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
-    # The handle with the most zeros fixed by the support reduction.
     col = int(np.argmax((all_weights == 0).sum(axis=0)))
-    weights, f = all_weights[:, col], coupling[:, col]
+    return A_ff, coupling[:, col], all_weights[:, col]
+
+
+def test_optimality_check_flags_a_weight_taken_away(sparse_handle) -> None:
+    A_ff, f, weights = sparse_handle
+    weights = weights.copy()
     zeros = weights == 0
     assert zeros.any()
     gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
@@ -178,16 +185,10 @@ def test_optimality_check_flags_a_weight_taken_away(long_mesh) -> None:
     assert bbw_module._wants_weight(A_ff, gradient, 1e-5)[taken]
 
 
-def test_lobe_check_sees_the_thin_edge_of_a_support_taken_away(long_mesh) -> None:
-    V, T = long_mesh
-    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
-    free = np.setdiff1d(np.arange(len(V)), handles)
-    A_ff, coupling = bbw_module._free_problem(A, handles, free)
+def test_lobe_check_sees_the_thin_edge_of_a_support_taken_away(sparse_handle) -> None:
+    A_ff, f, weights = sparse_handle
     energy = bbw_module._ShiftedCholesky(A_ff)
-    energy.factor(np.zeros(len(free)))
-    all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
-    col = int(np.argmax((all_weights == 0).sum(axis=0)))
-    weights, f = all_weights[:, col], coupling[:, col]
+    energy.factor(np.zeros(A_ff.shape[0]))
     zeros = weights == 0
     gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
     assert not bbw_module._under_a_lobe(energy, gradient, zeros, 1e-5).any()
