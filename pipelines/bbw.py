@@ -195,8 +195,8 @@ def _solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_it
             solved = list(pool.map(_solve_worker_handle, columns))
     else:
         solved = [_solve_handle(problem, col) for col in columns]
-    weights, steps, moved, converged = zip(*solved, strict=True)
-    return np.array(weights), np.array(steps), np.array(moved), np.array(converged)
+    weights, steps, change, converged = zip(*solved, strict=True)
+    return np.array(weights), np.array(steps), np.array(change), np.array(converged)
 
 
 @dataclass(frozen=True)
@@ -324,9 +324,9 @@ def _solve_on_support(problem: _Problem, f: np.ndarray,
             break
         weights = np.zeros(len(x))
         weights[support] = run.estimate
-        gradient = _cleaned_gradient(A, f, weights, tol)
-        wrong = (~keep & _wants_weight(A, gradient, tol)) | _under_a_lobe(
-            problem.energy, gradient, ~keep, tol)
+        gradient, zeros = _cleaned_gradient(A, f, weights, tol), ~keep
+        wrong = (zeros & _wants_weight(A, gradient, tol)) | _under_a_lobe(
+            problem.energy, gradient, zeros, tol)
         if not wrong.any():
             return weights, steps, run.change, True
         keep |= _grown(rings, wrong, _REGROW)
