@@ -70,8 +70,12 @@ def tet_mesh(shape: str, cache: Path | None) -> tuple[np.ndarray, np.ndarray]:
     (and saved there)."""
     cached = cache / f"{shape}.npz" if cache else None
     if cached and cached.exists():
-        with np.load(cached) as saved:
-            return saved["V"], saved["T"]
+        try:
+            with np.load(cached) as saved:
+                return saved["V"], saved["T"]
+        except (OSError, ValueError, KeyError) as err:
+            raise SystemExit(f"{cached} is not a tet mesh saved by this benchmark ({err}); "
+                             "delete it to make a new one") from err
     V, T = tetwild(shape)
     if cached:
         cache.mkdir(parents=True, exist_ok=True)
