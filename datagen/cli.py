@@ -8,14 +8,14 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from datagen.job_options import add_job_options
-from datagen.render_stage import add_render_parsers
-from datagen.runner import RunSummary, run_stage
-from datagen.volume import PRESETS, TetParams
+from datagen.geometry.tetwild import PRESETS, TetParams
+from datagen.jobs.options import add_job_options
+from datagen.jobs.runner import RunSummary, run_stage
+from datagen.render.stage import add_render_parsers
 
 
 def _characters(args: argparse.Namespace) -> int:
-    from datagen.characters import write_characters
+    from datagen.characters.stage import write_characters
 
     metadata = write_characters(args.out, args.subjects, args.poses, args.seed,
                                 topology=args.topology, progress=not args.quiet)
@@ -41,8 +41,8 @@ def _tet_threads(args: argparse.Namespace) -> int:
 
 
 def _supervise(args: argparse.Namespace) -> int:
-    from datagen.sources import find_meshes
-    from datagen.supervise import supervision_stage
+    from datagen.jobs.sources import find_meshes
+    from datagen.supervise.stage import supervision_stage
 
     items, input_failures = find_meshes(args.meshes, "supervision")
     if not items and not input_failures:
@@ -71,7 +71,7 @@ def _supervise(args: argparse.Namespace) -> int:
 
 
 def _print_summary(summary: RunSummary, out: Path, kind: str) -> None:
-    from datagen.report import dataset_summary
+    from datagen.jobs.report import dataset_summary
 
     print(f"\n{summary.units} units: {summary.computed} computed, {summary.skipped} already "
           f"committed, in {summary.seconds:.1f} s")
@@ -81,7 +81,7 @@ def _print_summary(summary: RunSummary, out: Path, kind: str) -> None:
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    from datagen.report import dataset_summary, draw_sample
+    from datagen.jobs.report import dataset_summary, draw_sample
 
     print(dataset_summary(args.data, "supervision", details=True))
     if args.picture is not None:

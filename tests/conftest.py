@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.meshes import write_good_meshes
+from tests.fixtures.meshes import write_good_meshes
 
 REPO = Path(__file__).resolve().parents[1]
 # Split seed chosen so that the five fixture shapes cover train, val and test.

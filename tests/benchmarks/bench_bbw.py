@@ -1,4 +1,4 @@
-"""Benchmark: pipelines.bbw against libigl's igl.bbw on the same ground-truth tet mesh.
+"""Benchmark: pipelines.deform.bbw against libigl's igl.bbw on the same ground-truth tet mesh.
 
 Both solve the same per-handle QPs (A = L M^-1 L, cotangent L, barycentric M) in the same run,
 so the ratio is meaningful on a shared, noisy machine. Prints the times (ours in one process and
@@ -37,9 +37,9 @@ sys.path.insert(0, str(REPO))
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
-from datagen.cpus import usable_cpus  # noqa: E402
-from pipelines.bbw import solve_bbw  # noqa: E402
-from pipelines.handles import farthest_point_handles  # noqa: E402
+from datagen.geometry.cpus import usable_cpus  # noqa: E402
+from pipelines.deform.bbw import solve_bbw  # noqa: E402
+from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 
 # fTetWild settings giving about 4k tet vertices on each shape.
 TETWILD = {
@@ -155,9 +155,9 @@ def run(shape: str, handle_count: int, seed: int, tight: bool, cache: Path | Non
     igl_violation = max(0.0, -reference.min(), reference.max() - 1.0)
     print(f"[{shape}] {handle_count} handles")
     print(f"  igl.bbw        {igl_seconds:8.2f} s   (one process)")
-    print(f"  pipelines.bbw  {serial_seconds:8.2f} s   one process; ratio "
+    print(f"  pipelines.deform.bbw  {serial_seconds:8.2f} s   one process; ratio "
           f"{igl_seconds / serial_seconds:.2f} x   (A = L M^-1 L built inside the timing)")
-    print(f"  pipelines.bbw  {ours_seconds:8.2f} s   {usable_cpus()} processes "
+    print(f"  pipelines.deform.bbw  {ours_seconds:8.2f} s   {usable_cpus()} processes "
           f"(the default); ratio {igl_seconds / ours_seconds:.2f} x")
     print(f"  max |dw| after normalization: {difference:.2e}")
     print(f"  igl.bbw largest bound violation: {igl_violation:.2e}")

@@ -22,14 +22,14 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.cameras import CameraRanges, bounding_sphere, sample_cameras
-from datagen.characters import write_characters
-from datagen.lights import LightRanges, sample_lights
-from datagen.materials import AlbedoRanges, mesh_material
-from datagen.meshio import load_mesh
-from datagen.render_stage import RenderJob, process_render, render_stage
-from datagen.renderer import RenderMesh, RenderSettings, make_backend
-from datagen.runner import InputItem, hash_file, write_shard
+from datagen.characters.stage import write_characters
+from datagen.geometry.meshes import load_mesh
+from datagen.jobs.runner import InputItem, hash_file, write_shard
+from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
+from datagen.render.cameras import CameraRanges, bounding_sphere, sample_cameras
+from datagen.render.lights import LightRanges, sample_lights
+from datagen.render.materials import AlbedoRanges, mesh_material
+from datagen.render.stage import RenderJob, process_render, render_stage
 
 # Reference renderers are kept: deleting one terminates the EGL display, and with it the
 # context of every renderer in the process.

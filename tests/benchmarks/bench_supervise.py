@@ -25,13 +25,13 @@ REPO = Path(__file__).resolve().parents[2]
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
-from datagen.characters import write_characters  # noqa: E402
-from datagen.meshio import load_mesh, normalize  # noqa: E402
-from datagen.operators import check_operators, volume_operators  # noqa: E402
-from datagen.pairs import pair_labels  # noqa: E402
-from datagen.runner import InputItem, hash_file, write_shard  # noqa: E402
-from datagen.supervise import supervise_item  # noqa: E402
-from datagen.volume import PRESETS, tetrahedralize  # noqa: E402
+from datagen.characters.stage import write_characters  # noqa: E402
+from datagen.geometry.meshes import load_mesh, normalize  # noqa: E402
+from datagen.geometry.operators import check_operators, volume_operators  # noqa: E402
+from datagen.geometry.pairs import pair_labels  # noqa: E402
+from datagen.geometry.tetwild import PRESETS, tetrahedralize  # noqa: E402
+from datagen.jobs.runner import InputItem, hash_file, write_shard  # noqa: E402
+from datagen.supervise.stage import supervise_item  # noqa: E402
 
 STEPS = ("load", "normalize", "tetrahedralize", "operators", "pairs", "write")
 

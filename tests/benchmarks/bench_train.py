@@ -26,11 +26,11 @@ import torch
 REPO = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(REPO))
 
-from pipelines.configs import preset  # noqa: E402
-from pipelines.data import SupervisionStream  # noqa: E402
-from pipelines.losses import LossWeights, laplacian_loss  # noqa: E402
-from pipelines.model import LaplacianNet  # noqa: E402
-from tests.meshes import write_good_meshes  # noqa: E402
+from pipelines.data.stream import SupervisionStream  # noqa: E402
+from pipelines.laplacian.losses import LossWeights, laplacian_loss  # noqa: E402
+from pipelines.laplacian.network import LaplacianNet  # noqa: E402
+from pipelines.training.presets import preset  # noqa: E402
+from tests.fixtures.meshes import write_good_meshes  # noqa: E402
 
 
 def make_shards(root: Path) -> Path:

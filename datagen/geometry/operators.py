@@ -1,0 +1,68 @@
+"""Ground-truth volume operators on a tet mesh (libigl) and the checks every sample must pass."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+
+from datagen.geometry.errors import InputError
+from datagen.geometry.tetwild import signed_volumes
+
+
+@dataclass(frozen=True)
+class Operators:
+    """Cotangent Laplacian L (CSR, sorted indices) and the barycentric mass diagonal."""
+
+    L: sp.csr_matrix
+    mass: np.ndarray
+
+
+def volume_operators(vertices: np.ndarray, tets: np.ndarray) -> Operators:
+    """L = cotmatrix(V, T) and the diagonal of M = massmatrix(V, T, barycentric)."""
+    L = sp.csr_matrix(igl.cotmatrix(vertices, tets))
+    L.sum_duplicates()
+    L.sort_indices()
+    mass = np.asarray(
+        igl.massmatrix(vertices, tets, igl.MASSMATRIX_TYPE_BARYCENTRIC).diagonal(), np.float64
+    )
+    return Operators(L, mass)
+
+
+def check_operators(ops: Operators, vertices: np.ndarray, tets: np.ndarray) -> None:
+    """Raise InputError unless L is symmetric with zero row sums, masses are positive and
+    finite, and every tet has positive volume."""
+    L = ops.L
+    scale = abs(L.diagonal()).max() if L.nnz else 0.0
+    if not (np.isfinite(L.data).all() and scale > 0):
+        raise InputError("operators", "cotangent Laplacian has non-finite or all-zero entries")
+    asymmetry = abs(L - L.T).max() if L.nnz else 0.0
+    if asymmetry > 1e-10 * scale:
+        raise InputError("operators", f"L is not symmetric (max |L - L^T| = {asymmetry:.3g})")
+    row_sum = np.abs(np.asarray(L.sum(axis=1))).max()
+    if row_sum > 1e-8 * scale:
+        raise InputError("operators", f"L rows do not sum to zero (max |sum| = {row_sum:.3g})")
+    if not (np.isfinite(ops.mass).all() and (ops.mass > 0).all()):
+        raise InputError("operators", "mass matrix has non-positive or non-finite entries")
+    volumes = signed_volumes(vertices, tets)
+    if not (volumes > 0).all():
+        raise InputError(
+            "operators", f"{int((volumes <= 0).sum())} tets have non-positive volume"
+        )
+
+
+def upper_triangle(L: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COO rows, columns and values of L's upper triangle, diagonal included, row-major."""
+    upper = sp.triu(L, format="csr")
+    upper.sort_indices()
+    coo = upper.tocoo()
+    return coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data.astype(np.float64)
+
+
+def negative_fraction(L: sp.csr_matrix) -> float:
+    """Share of nonzero off-diagonal entries that are negative (obtuse dihedral angles)."""
+    off = sp.triu(L, k=1).tocoo().data
+    off = off[off != 0]
+    return float((off < 0).mean()) if len(off) else 0.0

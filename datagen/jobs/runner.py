@@ -1,0 +1,420 @@
+"""The staged job runner: inputs -> work units -> one atomically committed shard per unit.
+
+A stage is a pure function from one input to rows; this module owns batching, parallelism,
+failure rows, atomic writes and resumption. A unit is keyed by its inputs' content hashes and
+the stage parameters, so a rerun skips committed units and a changed parameter makes new ones.
+Only the parent process writes the manifest, so workers never race on it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import multiprocessing as mp
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+from tqdm import tqdm
+
+import schemas
+from datagen.geometry.errors import InputError
+
+MANIFEST = "manifest.json"
+FAILURES = "failures.parquet"
+UNIT_KEY = b"popout.unit"
+ROW_GROUP_BYTES = 32 * 1024 * 1024
+REPORTED_PACKAGES = ("numpy", "scipy", "pyarrow", "trimesh", "pytetwild", "libigl", "anny")
+
+
+@dataclass(frozen=True)
+class InputItem:
+    """One input file: where it is, its name relative to the input root, its content hash."""
+
+    path: Path
+    source: str
+    sha256: str
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+Rows = dict[str, list[dict[str, Any]]]
+
+
+@dataclass(frozen=True)
+class Stage:
+    """A named pure function from one input to rows of each output shard kind."""
+
+    name: str
+    outputs: tuple[str, ...]
+    params: dict[str, Any]
+    process: Callable[[InputItem, dict[str, Any]], Rows]
+    batch_size: int = 8
+    runtime: dict[str, Any] = field(default_factory=dict)
+
+    def call_params(self) -> dict[str, Any]:
+        """What `process` receives: the hashed parameters, runtime settings that cannot change
+        the output (cache folder, threads, timeout), and the parameter hash."""
+        return {**self.params, **self.runtime, "params_hash": self.params_hash}
+
+    @property
+    def params_hash(self) -> str:
+        text = json.dumps({"stage": self.name, "params": self.params}, sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class Unit:
+    """A batch of inputs that becomes exactly one shard of each output kind."""
+
+    index: int
+    key: str
+    items: tuple[InputItem, ...]
+
+    @property
+    def shard_name(self) -> str:
+        return f"part-{self.index:05d}.parquet"
+
+
+@dataclass
+class RunSummary:
+    """What a run did, for the console summary and the exit code."""
+
+    units: int = 0
+    skipped: int = 0
+    computed: int = 0
+    rows: dict[str, int] = field(default_factory=dict)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+
+def hash_file(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def failure_row(stage: str, source: str, sha256: str | None, step: str, error: BaseException,
+                unit: str = "") -> dict[str, Any]:
+    """A failures-table row; InputError keeps its own message, anything else its class name."""
+    message = error.message if isinstance(error, InputError) else str(error) or repr(error)
+    return {
+        "stage": stage,
+        "source": source,
+        "source_sha256": sha256,
+        "step": step,
+        "error_class": type(error).__name__,
+        "message": " ".join(message.split()),
+        "unit": unit,
+    }
+
+
+def discover_inputs(
+    root: Path, extensions: tuple[str, ...], stage: str
+) -> tuple[list[InputItem], list[dict[str, Any]]]:
+    """Every file under `root` with one of the extensions, hashed; unreadable ones as failures."""
+    if not root.is_dir():
+        raise FileNotFoundError(f"input directory {root} does not exist or is not a directory")
+    items, failures = [], []
+    candidates = sorted(
+        p for p in root.rglob("*") if p.suffix.lower() in extensions and not p.name.startswith(".")
+    )
+    for path in candidates:
+        source = path.relative_to(root).as_posix()
+        try:
+            items.append(InputItem(path.resolve(), source, hash_file(path)))
+        except OSError as exc:
+            failures.append(failure_row(stage, source, None, "read", exc))
+    return items, failures
+
+
+def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
+    """Sorted inputs cut into batches; each unit keyed by its inputs and the parameters."""
+    ordered = sorted(items, key=lambda item: item.source)
+    units = []
+    for index, start in enumerate(range(0, len(ordered), stage.batch_size)):
+        batch = tuple(ordered[start : start + stage.batch_size])
+        digest = hashlib.sha256(stage.params_hash.encode())
+        for item in batch:
+            extra = json.dumps(item.extra, sort_keys=True, default=str)
+            digest.update(f"{item.source}\0{item.sha256}\0{extra}\0".encode())
+        units.append(Unit(index, digest.hexdigest(), batch))
+    return units
+
+
+_progress_queue: Any = None
+
+
+def _init_worker(queue: Any) -> None:
+    global _progress_queue
+    _progress_queue = queue
+
+
+def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
+    """Process a unit's inputs and write its shards; runs in a worker process or in-process."""
+    rows: Rows = {kind: [] for kind in stage.outputs}
+    failures = []
+    params = stage.call_params()
+    for item in unit.items:
+        try:
+            produced = stage.process(item, params)
+            for kind in stage.outputs:
+                rows[kind].extend(produced.get(kind, []))
+        except InputError as exc:
+            failures.append(failure_row(stage.name, item.source, item.sha256, exc.step, exc,
+                                        unit.key))
+        except Exception as exc:  # one broken input must never stop the batch
+            failures.append(failure_row(stage.name, item.source, item.sha256, "unexpected", exc,
+                                        unit.key))
+        if _progress_queue is not None:
+            _progress_queue.put(1)
+    shards = {}
+    for kind in stage.outputs:
+        if rows[kind]:
+            shards[kind] = write_shard(rows[kind], kind, out / kind / unit.shard_name, unit.key)
+    return {
+        "key": unit.key,
+        "index": unit.index,
+        "sources": [item.source for item in unit.items],
+        "shards": shards,
+        "rows": {kind: len(rows[kind]) for kind in stage.outputs},
+        "failures": failures,
+    }
+
+
+def write_shard(rows: list[dict[str, Any]], kind: str, path: Path, unit_key: str) -> str:
+    """Write rows as one Parquet shard under a temporary name, then rename it into place."""
+    table = schemas.table_from_rows(rows, kind)
+    metadata = dict(table.schema.metadata or {})
+    metadata[UNIT_KEY] = unit_key.encode()
+    table = table.replace_schema_metadata(metadata)
+    per_row = max(1, table.nbytes // max(1, table.num_rows))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    pq.write_table(
+        table, partial, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd"
+    )
+    with open(partial, "rb") as handle:
+        os.fsync(handle.fileno())
+    os.replace(partial, path)
+    return path.name
+
+
+def _read_manifest(out: Path) -> dict[str, Any]:
+    path = out / MANIFEST
+    if not path.exists():
+        return {}
+    return json.loads(path.read_text())
+
+
+def _write_json_atomic(path: Path, document: dict[str, Any]) -> None:
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_text(json.dumps(document, indent=1, sort_keys=True))
+    os.replace(partial, path)
+
+
+def _package_versions() -> dict[str, str]:
+    versions = {"python": sys.version.split()[0]}
+    for name in REPORTED_PACKAGES:
+        try:
+            versions[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            continue
+    return versions
+
+
+def _is_committed(record: dict[str, Any] | None, unit: Unit, stage: Stage, out: Path) -> bool:
+    if record is None or record["index"] != unit.index:
+        return False
+    return all((out / kind / name).exists() for kind, name in record["shards"].items())
+
+
+def _remove_stale_shards(stage: Stage, out: Path, units: dict[str, dict[str, Any]]) -> int:
+    """Delete shards (and leftover partial files) that no unit of the current plan owns."""
+    owned = {(kind, name) for record in units.values() for kind, name in record["shards"].items()}
+    removed = 0
+    for kind in stage.outputs:
+        folder = out / kind
+        if not folder.is_dir():
+            continue
+        for path in folder.iterdir():
+            stale = path.name.endswith(".partial") or (
+                path.suffix == ".parquet" and (kind, path.name) not in owned
+            )
+            if stale:
+                path.unlink()
+                removed += 1
+    return removed
+
+
+def _write_failures(out: Path, failures: list[dict[str, Any]]) -> None:
+    table = schemas.table_from_rows(failures, "failures")
+    partial = out / f".{FAILURES}.partial"
+    pq.write_table(table, partial)
+    os.replace(partial, out / FAILURES)
+
+
+def _iterate_units(
+    pending: list[Unit], stage: Stage, out: Path, workers: int, bar: tqdm
+) -> Iterator[dict[str, Any]]:
+    """Run pending units in-process (one worker) or on a local process pool."""
+    if workers <= 1:
+        global _progress_queue
+        for unit in pending:
+            _progress_queue = _LocalProgress(bar)
+            try:
+                yield _execute_unit(stage, unit, out)
+            finally:
+                _progress_queue = None
+        return
+    context = mp.get_context("spawn")
+    queue = context.Manager().Queue()
+    drainer = threading.Thread(target=_drain, args=(queue, bar), daemon=True)
+    drainer.start()
+    try:
+        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
+                                 initargs=(queue,)) as pool:
+            futures = {pool.submit(_execute_unit, stage, unit, out) for unit in pending}
+            while futures:
+                done, futures = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    yield future.result()
+    except BrokenProcessPool as exc:
+        raise RuntimeError(
+            "a worker process died (out of memory or a native crash); committed units are "
+            "kept: rerun the same command to resume"
+        ) from exc
+    finally:
+        queue.put(None)
+        drainer.join(timeout=5)
+
+
+class _LocalProgress:
+    """Queue-like adapter so in-process units advance the bar directly."""
+
+    def __init__(self, bar: tqdm) -> None:
+        self.bar = bar
+
+    def put(self, count: int) -> None:
+        self.bar.update(count)
+
+
+def _drain(queue: Any, bar: tqdm) -> None:
+    while (count := queue.get()) is not None:
+        bar.update(count)
+
+
+@contextmanager
+def _exclusive(out: Path) -> Iterator[None]:
+    """Hold DATA/.lock so two jobs never write one dataset; the OS drops it if we are killed."""
+    with open(out / ".lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            raise RuntimeError(f"another job is writing {out}; wait for it or pick another "
+                               "--out") from exc
+        yield
+
+
+def run_stage(
+    stage: Stage,
+    items: list[InputItem],
+    out: Path,
+    workers: int = 1,
+    progress: bool = True,
+    input_failures: list[dict[str, Any]] | None = None,
+    retry_failed: bool = False,
+    inputs_root: str = "",
+) -> RunSummary:
+    """Run a stage over inputs into `out`, skipping committed units; never raises for one
+    bad input. Returns the summary; `out/manifest.json` lists only committed shards."""
+    out.mkdir(parents=True, exist_ok=True)
+    with _exclusive(out):
+        return _run_locked(stage, items, out, workers, progress, input_failures or [],
+                           retry_failed, inputs_root)
+
+
+def _run_locked(
+    stage: Stage,
+    items: list[InputItem],
+    out: Path,
+    workers: int,
+    progress: bool,
+    input_failures: list[dict[str, Any]],
+    retry_failed: bool,
+    inputs_root: str,
+) -> RunSummary:
+    start = time.perf_counter()
+    units = plan_units(stage, items)
+    previous = _read_manifest(out).get("units", {})
+    committed: dict[str, dict[str, Any]] = {}
+    pending = []
+    for unit in units:
+        record = previous.get(unit.key)
+        if _is_committed(record, unit, stage, out) and not (retry_failed and record["failures"]):
+            committed[unit.key] = record
+        else:
+            pending.append(unit)
+    _remove_stale_shards(stage, out, committed)
+    manifest = {
+        "stage": stage.name,
+        "inputs_root": inputs_root,
+        "params": stage.params,
+        "params_hash": stage.params_hash,
+        "schemas": {kind: schemas.schema_version(kind) for kind in stage.outputs},
+        "packages": _package_versions(),
+        "inputs": [{"source": i.source, "sha256": i.sha256} for i in items],
+        "units": committed,
+    }
+    _write_json_atomic(out / MANIFEST, manifest)
+    summary = RunSummary(units=len(units), skipped=len(units) - len(pending))
+    total = sum(len(unit.items) for unit in pending)
+    with tqdm(total=total, desc=stage.name, unit="input", disable=not progress,
+              dynamic_ncols=True) as bar:
+        for record in _iterate_units(pending, stage, out, workers, bar):
+            committed[record["key"]] = record
+            _write_json_atomic(out / MANIFEST, manifest)
+            summary.computed += 1
+            for failure in record["failures"]:
+                bar.write(f"FAILED {failure['source']} [{failure['step']}] "
+                          f"{failure['error_class']}: {failure['message']}")
+    failures = list(input_failures)
+    for record in sorted(committed.values(), key=lambda r: r["index"]):
+        failures.extend(record["failures"])
+        for kind, count in record["rows"].items():
+            summary.rows[kind] = summary.rows.get(kind, 0) + count
+    _write_failures(out, failures)
+    summary.failures = failures
+    summary.seconds = time.perf_counter() - start
+    return summary
+
+
+def committed_shards(out: Path, kind: str) -> list[Path]:
+    """The shards of `kind` that the manifest lists as committed, in unit order."""
+    units = _read_manifest(out).get("units", {})
+    records = sorted(units.values(), key=lambda r: r["index"])
+    return [out / kind / r["shards"][kind] for r in records if kind in r["shards"]]
+
+
+def read_failures(out: Path) -> pa.Table:
+    """The failures table of a run directory (empty when there is none yet)."""
+    path = out / FAILURES
+    return pq.read_table(path) if path.exists() else schemas.load_schema("failures").empty_table()

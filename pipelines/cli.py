@@ -1,0 +1,226 @@
+"""The `popout` command line: the deformation benchmark and the deformation of a point cloud."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
+from pipelines.deform.blend import deform_affine, deform_points
+from pipelines.deform.handle_files import read_handles, read_targets
+from pipelines.evaluation.figures import write_figures
+from pipelines.evaluation.methods import (
+    BASELINES,
+    SolverSettings,
+    WeightMethod,
+    ground_truth_method,
+    learned_energy,
+    learned_method,
+)
+from pipelines.evaluation.protocol import EvalConfig, evaluate
+from pipelines.evaluation.tables import markdown_table, write_tables
+from pipelines.inference.predict import load_model
+
+LEARNED = "learned"
+GROUND_TRUTH = "ground_truth"
+
+
+def _require_file(path: Path, what: str) -> Path:
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} {path} does not exist")
+    return path
+
+
+def _methods(names: list[str] | None, checkpoint: Path | None, device: str,
+             settings: SolverSettings) -> dict[str, WeightMethod]:
+    """The methods to compare: by default the learned one (with a checkpoint) and every
+    baseline."""
+    known = [LEARNED, GROUND_TRUTH, *BASELINES]
+    if names is None:
+        names = ([LEARNED] if checkpoint else []) + list(BASELINES)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"unknown methods {unknown}; choose from {known}")
+    if LEARNED in names and checkpoint is None:
+        raise ValueError("method 'learned' needs --checkpoint")
+    methods: dict[str, WeightMethod] = {}
+    for name in names:
+        if name == LEARNED:
+            methods[name] = learned_method(_require_file(checkpoint, "checkpoint"), device,
+                                           settings)
+        elif name == GROUND_TRUTH:
+            methods[name] = ground_truth_method(settings)
+        else:
+            methods[name] = BASELINES[name](settings)
+    return methods
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
+                        seed=args.seed, max_shapes=args.max_shapes, split=args.split,
+                        displacement=args.displacement, detail_shapes=args.figures,
+                        solver=settings)
+    methods = _methods(args.methods, args.checkpoint, args.device, settings)
+    start = time.perf_counter()
+    result = evaluate(args.shards, methods, config, progress=not args.quiet)
+    seconds = time.perf_counter() - start
+    paths = write_tables(result, args.out)
+    figures = write_figures(result, args.out / "figures")
+    print(markdown_table(result))
+    print(f"{len(result.shapes)} shapes, {len(methods)} methods in {seconds:.1f} s; "
+          f"{len(result.failures)} failures; report: {paths['report.md']} "
+          f"({len(figures)} figures in {args.out / 'figures'})")
+    return 0
+
+
+def normalize_points(points: np.ndarray) -> np.ndarray:
+    """Points in the frame the network was trained in (the shards' convention): the
+    bounding-box centre at the origin and the farthest point at distance 1."""
+    center = (points.min(0) + points.max(0)) / 2
+    scale = float(np.linalg.norm(points - center, axis=1).max())
+    if scale <= 0:
+        raise ValueError("the point cloud has no extent (all points coincide)")
+    return (points - center) / scale
+
+
+def _read_points(path: Path) -> np.ndarray:
+    """The vertices of a point cloud (or mesh) file."""
+    _require_file(path, "point cloud")
+    try:
+        loaded = trimesh.load(path, process=False)
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ValueError(f"cannot read {path} as a point cloud: {exc}") from exc
+    points = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    if points.ndim != 2 or len(points) < 4:
+        raise ValueError(f"{path} holds {len(points)} points; a point cloud needs at least 4")
+    return points
+
+
+def _deform(args: argparse.Namespace) -> int:
+    points = _read_points(args.points)
+    handles = read_handles(args.handles, points)
+    targets = read_targets(args.targets, len(handles))
+    if len(handles) >= len(points):
+        raise ValueError(f"{len(handles)} handles but only {len(points)} points")
+    model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    A = learned_energy(model, normalize_points(points), settings.eps)
+    weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
+    if targets.ndim == 3:
+        deformed = deform_affine(points, weights, targets)
+    else:
+        deformed = deform_points(points, weights, points[handles], targets)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.PointCloud(deformed).export(args.out)
+    if args.weights_out is not None:
+        args.weights_out.parent.mkdir(parents=True, exist_ok=True)
+        np.save(args.weights_out, weights)
+    print(f"deformed {len(points)} points with {len(handles)} handles -> {args.out}")
+    return 0
+
+
+def _add_solver_options(parser: argparse.ArgumentParser) -> None:
+    defaults = SolverSettings()
+    parser.add_argument("--eps", type=float, default=defaults.eps,
+                        help="ridge of A = L M^-1 L + eps d I, relative to the mean diagonal d "
+                        f"of L M^-1 L (default {defaults.eps:g})")
+    parser.add_argument("--bbw-tol", type=float, default=defaults.tol,
+                        help=f"BBW tolerance in weight units (default {defaults.tol:g})")
+    parser.add_argument("--bbw-workers", type=int, default=defaults.workers,
+                        help="processes that solve the handles' BBW problems in parallel "
+                        "(default: one per CPU when the problem has 500 or more free points)")
+
+
+def _add_evaluate(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "evaluate", help="the paper's deformation benchmark on a shard folder's test split",
+        description="For each test shape: handles by seeded farthest point sampling, reference "
+        "weights from the ground-truth tet Laplacian, target handle positions from other poses "
+        "of the subject (random smooth displacements when there are none), then every method's "
+        "weights on the same points and handles. Writes report.md (Table 1 and the metric "
+        "definitions), table.csv, per_shape.csv, failures.csv and figures/ under --out.")
+    parser.add_argument("--shards", type=Path, required=True, help="DATA/supervision folder")
+    parser.add_argument("--checkpoint", type=Path, default=None,
+                        help="trained network (RUN/best.pt); without it only the baselines "
+                        "are compared with the ground truth")
+    parser.add_argument("--handles", type=int, nargs="+", default=[16, 32],
+                        help="handle counts (default: 16 32)")
+    parser.add_argument("--out", type=Path, required=True, help="report folder")
+    parser.add_argument("--methods", nargs="+", default=None,
+                        help=f"methods to compare: {LEARNED} (needs --checkpoint), "
+                        f"{GROUND_TRUTH} (a sanity row, zero error), or baselines "
+                        f"{', '.join(BASELINES)}; default: {LEARNED} if a checkpoint is given, "
+                        "and every baseline")
+    parser.add_argument("--max-shapes", type=int, default=None,
+                        help="evaluate only the first N shapes of the split")
+    parser.add_argument("--deformations", type=int, default=4,
+                        help="target deformations per shape (default 4)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the handles, pose choices and random displacements")
+    parser.add_argument("--split", default="test", choices=["train", "val", "test"],
+                        help="split to evaluate (default test)")
+    parser.add_argument("--displacement", type=float, default=0.1,
+                        help="largest random smooth handle displacement for shapes without "
+                        "other poses, as a fraction of the handles' bounding-box diagonal "
+                        "(default 0.1)")
+    parser.add_argument("--figures", type=int, default=2,
+                        help="shapes to draw weight and deformation pictures of (default 2)")
+    _add_solver_options(parser)
+    parser.add_argument("--device", default="cpu", help="torch device of the network")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_evaluate)
+
+
+def _add_deform(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "deform", help="deform a point cloud with learned bounded biharmonic weights",
+        description="Predict L and M^-1 for the points with the network (on the points "
+        "normalized to the unit sphere), build A = L M^-1 L + eps I, solve bounded biharmonic "
+        "weights for the handles, blend the handle transforms and write the deformed points.")
+    parser.add_argument("--points", type=Path, required=True,
+                        help="input point cloud (PLY, or any file trimesh reads; its vertices)")
+    parser.add_argument("--handles", type=Path, required=True,
+                        help="text file, one handle per line: a point index, or 'x y z' "
+                        "snapped to the nearest point")
+    parser.add_argument("--targets", type=Path, required=True,
+                        help="text file, one line per handle in order: target position "
+                        "'x y z', or 12 numbers of a row-major 3x4 affine transform [R | t]")
+    parser.add_argument("--checkpoint", type=Path, required=True, help="trained network")
+    parser.add_argument("--out", type=Path, required=True, help="deformed point cloud (PLY)")
+    parser.add_argument("--weights-out", type=Path, default=None,
+                        help="also save the weights [n, h] as .npy")
+    _add_solver_options(parser)
+    parser.add_argument("--device", default="cpu", help="torch device of the network")
+    parser.set_defaults(func=_deform)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The `popout` parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="popout",
+        description="Pop-Out Motion: learned shape Laplacians for 3D-aware deformation.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_evaluate(commands)
+    _add_deform(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `popout` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (FileNotFoundError, ValueError, BBWConvergenceError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

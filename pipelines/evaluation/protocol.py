@@ -1,0 +1,321 @@
+"""The paper's deformation benchmark (Sec. 4.1 and supplementary S.3) on a shard folder's split.
+
+For each evaluated shape: handles by seeded farthest point sampling for every requested count;
+reference weights by bounded biharmonic weights on the ground-truth energy
+A = L M^-1 L + eps I of the shape's tet mesh; target handle positions from another pose of the
+same subject (or random smooth displacements where no other pose exists); then, for every
+method, weights on exactly the same points and handles, the deformation they give, and its
+distance to the deformation the reference weights give. A method that raises on a shape becomes
+a failure record (with its error) for that shape, never a silent gap.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from pipelines.deform.blend import deform_points, random_smooth_displacements
+from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
+from pipelines.evaluation.methods import SolverSettings, WeightMethod, ground_truth_method
+from pipelines.evaluation.metrics import chamfer_distance, hausdorff_distance, weight_l1
+from pipelines.evaluation.shapes import (
+    EvalShape,
+    RowRef,
+    Surface,
+    index_split,
+    load_shape,
+    other_poses,
+    read_surface,
+)
+
+METRICS = ("weight_l1", "chamfer", "hausdorff")
+# The method name of the reference weights in failures and pictures.
+REFERENCE = "reference"
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Protocol settings.
+
+    Attributes
+    ----------
+    handle_counts
+        Handle counts to evaluate (the paper: 16 and 32).
+    deformations
+        Target deformations per shape (the paper: 4). Other poses of the subject are drawn
+        without replacement; a shape with fewer other poses uses each of them once, so it has
+        fewer deformations (recorded per row). A shape with none gets this many random smooth
+        handle displacements.
+    seed
+        Fixes the handles, the choice of other poses and the random displacements.
+    max_shapes
+        Evaluate only the first this many rows of the split (all when None).
+    split
+        Which split of the shards to evaluate.
+    displacement
+        Largest random smooth handle displacement, as a fraction of the handles' bounding-box
+        diagonal.
+    detail_shapes
+        Shapes whose weights and deformed points are kept for pictures.
+    solver
+        A's ridge and the BBW tolerance of the reference weights; give the methods the same.
+    """
+
+    handle_counts: tuple[int, ...] = (16, 32)
+    deformations: int = 4
+    seed: int = 0
+    max_shapes: int | None = None
+    split: str = "test"
+    displacement: float = 0.1
+    detail_shapes: int = 2
+    solver: SolverSettings = SolverSettings()
+
+    def __post_init__(self) -> None:
+        if not self.handle_counts or min(self.handle_counts) < 1:
+            raise ValueError("handle counts must be positive integers")
+        if len(set(self.handle_counts)) != len(self.handle_counts):
+            raise ValueError("handle counts must be distinct")
+        if self.deformations < 1:
+            raise ValueError("--deformations must be at least 1")
+        if self.max_shapes is not None and self.max_shapes < 1:
+            raise ValueError("--max-shapes must be at least 1")
+
+
+@dataclass(frozen=True)
+class Deformation:
+    """One target deformation: another pose (`other`) or a seeded random displacement."""
+
+    label: str
+    other: RowRef | None = None
+    seed: int | None = None
+
+
+@dataclass
+class ShapeDetail:
+    """Arrays of one shape kept for pictures: per handle count, the handle indices, and per
+    method (the reference included, as "reference") the weights and the first deformation."""
+
+    mesh_id: str
+    points: np.ndarray
+    handles: dict[int, np.ndarray] = field(default_factory=dict)
+    targets: dict[int, np.ndarray] = field(default_factory=dict)
+    weights: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
+    deformed: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class EvalResult:
+    """Everything a report needs: one record per (shape, method, handle count, deformation),
+    one failure per (shape, method, handle count) that raised, and pictures' arrays."""
+
+    config: EvalConfig
+    methods: list[str]
+    shapes: list[str]
+    records: list[dict] = field(default_factory=list)
+    failures: list[dict] = field(default_factory=list)
+    details: list[ShapeDetail] = field(default_factory=list)
+
+
+def shape_rng(seed: int, sample_id: str) -> np.random.Generator:
+    """A shape's generator: a function of the seed and the sample alone, so a shape gets the
+    same handles and deformations whichever other shapes are evaluated."""
+    digest = int.from_bytes(hashlib.sha256(sample_id.encode()).digest()[:8], "big")
+    return np.random.default_rng([seed, digest])
+
+
+def plan_deformations(ref: RowRef, refs: list[RowRef], count: int,
+                      rng: np.random.Generator) -> list[Deformation]:
+    """Up to `count` other poses of the subject (drawn without replacement), or `count` random
+    smooth displacements when the shape has no other pose."""
+    others = other_poses(ref, refs)
+    if not others:
+        return [Deformation(f"random-{i}", seed=int(rng.integers(2**31))) for i in range(count)]
+    picks = rng.choice(len(others), size=min(count, len(others)), replace=False)
+    return [Deformation(f"pose:{others[i].pose or others[i].mesh_id}", other=others[i])
+            for i in sorted(picks)]
+
+
+def correspondence_targets(source: Surface, other: Surface, handles: np.ndarray) -> np.ndarray:
+    """Target positions of handle points from another pose, in the source's normalized frame.
+
+    Each handle's closest point on the source surface (face and barycentric coordinates) is
+    carried to the same face of the other pose, and the handle moves by that surface point's
+    displacement. Handles on the surface land exactly on the other pose's surface; interior
+    handles keep their depth instead of being pulled onto the surface.
+    """
+    if len(source.vertices) != len(other.vertices) or not np.array_equal(source.faces,
+                                                                           other.faces):
+        raise ValueError("poses of one topology must share vertex count and faces")
+    face_ids, bary = closest_surface_points(source.vertices, source.faces, handles)
+    before = transfer_points(face_ids, bary, source.vertices, source.faces)
+    after = transfer_points(face_ids, bary, other.in_frame_of(source), source.faces)
+    return handles + (after - before)
+
+
+def handle_targets(shape: EvalShape, deformation: Deformation, handles: np.ndarray,
+                   displacement: float, surfaces: Callable[[RowRef], Surface]) -> np.ndarray:
+    """Target positions [h, 3] of the handle points under one deformation."""
+    if deformation.other is None:
+        return handles + random_smooth_displacements(handles, deformation.seed, displacement)
+    return correspondence_targets(shape.surface, surfaces(deformation.other), handles)
+
+
+def _failure(ref: RowRef, method: str, count: int, stage: str, exc: Exception,
+             seconds: float) -> dict:
+    return {"sample_id": ref.sample_id, "mesh_id": ref.mesh_id, "method": method,
+            "handles": count, "stage": stage, "error": type(exc).__name__,
+            "message": str(exc).splitlines()[0] if str(exc) else "", "seconds": seconds}
+
+
+def _check_weights(weights: np.ndarray, n: int, h: int) -> np.ndarray:
+    weights = np.asarray(weights, dtype=np.float64)
+    if weights.shape != (n, h) or not np.all(np.isfinite(weights)):
+        raise FloatingPointError(f"weights must be finite with shape {(n, h)}, "
+                                 f"got {weights.shape}")
+    return weights
+
+
+class _ShapeRun:
+    """The per-shape state shared by every method: handles, targets, reference results."""
+
+    def __init__(self, shape: EvalShape, refs: list[RowRef], config: EvalConfig,
+                 surfaces: Callable[[RowRef], Surface]) -> None:
+        self.shape, self.config = shape, config
+        rng = shape_rng(config.seed, shape.ref.sample_id)
+        fps_seed = int(rng.integers(2**31))
+        self.plan = plan_deformations(shape.ref, refs, config.deformations, rng)
+        self.handles = {c: np.asarray(farthest_point_handles(shape.points, c, fps_seed))
+                        for c in config.handle_counts}
+        self.targets = {
+            c: [handle_targets(shape, d, shape.points[self.handles[c]], config.displacement,
+                               surfaces) for d in self.plan]
+            for c in config.handle_counts
+        }
+        self.reference: dict[int, np.ndarray] = {}
+        self.reference_deformed: dict[int, list[np.ndarray]] = {}
+
+    def deform(self, count: int, weights: np.ndarray) -> list[np.ndarray]:
+        """The shape's points under every planned deformation with these weights."""
+        handles = self.shape.points[self.handles[count]]
+        return [deform_points(self.shape.points, weights, handles, t)
+                for t in self.targets[count]]
+
+
+def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalResult,
+                detail: ShapeDetail | None) -> None:
+    """Weights, deformations and metrics of one method on one shape, or failure records."""
+    ref, n = run.shape.ref, len(run.shape.points)
+    start = time.perf_counter()
+    try:
+        solver = method.prepare(run.shape)
+    except Exception as exc:  # any error of a method on a shape is its failure, reported
+        seconds = time.perf_counter() - start
+        result.failures += [_failure(ref, name, c, "operator", exc, seconds)
+                            for c in run.config.handle_counts]
+        return
+    operator_seconds = time.perf_counter() - start
+    for count in run.config.handle_counts:
+        start = time.perf_counter()
+        try:
+            weights = _check_weights(solver(run.handles[count]), n, count)
+        except Exception as exc:  # as above: counted and reported, never dropped
+            result.failures.append(_failure(ref, name, count, "weights", exc,
+                                            time.perf_counter() - start))
+            continue
+        weights_seconds = time.perf_counter() - start
+        deformed = run.deform(count, weights)
+        l1 = weight_l1(run.reference[count], weights)
+        for d, (mine, theirs) in enumerate(zip(deformed, run.reference_deformed[count],
+                                               strict=True)):
+            result.records.append({
+                "sample_id": ref.sample_id, "mesh_id": ref.mesh_id, "method": name,
+                "handles": count, "deformation": d, "target": run.plan[d].label,
+                "weight_l1": l1, "chamfer": chamfer_distance(theirs, mine),
+                "hausdorff": hausdorff_distance(theirs, mine),
+                "seconds": operator_seconds + weights_seconds,
+                "operator_seconds": operator_seconds, "weights_seconds": weights_seconds,
+            })
+        if detail is not None:
+            detail.weights[name, count] = weights
+            detail.deformed[name, count] = deformed[0]
+
+
+def _reference(run: _ShapeRun, result: EvalResult, detail: ShapeDetail | None) -> bool:
+    """Reference weights and deformations from the ground-truth A; False if they fail."""
+    start = time.perf_counter()
+    try:
+        solver = ground_truth_method(run.config.solver).prepare(run.shape)
+        for count in run.config.handle_counts:
+            weights = _check_weights(solver(run.handles[count]), len(run.shape.points), count)
+            run.reference[count] = weights
+            run.reference_deformed[count] = run.deform(count, weights)
+    except Exception as exc:  # a shape without reference weights cannot be scored: report it
+        seconds = time.perf_counter() - start
+        result.failures += [_failure(run.shape.ref, REFERENCE, c, "reference", exc, seconds)
+                            for c in run.config.handle_counts]
+        return False
+    if detail is not None:
+        for count in run.config.handle_counts:
+            detail.handles[count] = run.handles[count]
+            detail.targets[count] = run.targets[count][0]
+            detail.weights[REFERENCE, count] = run.reference[count]
+            detail.deformed[REFERENCE, count] = run.reference_deformed[count][0]
+    return True
+
+
+def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConfig,
+             progress: bool = True) -> EvalResult:
+    """Run the benchmark on `config.split` of a `DATA/supervision` folder.
+
+    Parameters
+    ----------
+    directory
+        The shard folder.
+    methods
+        Name -> method; every method sees the same points and handles.
+    config
+        Protocol settings.
+    progress
+        Show a progress bar over (shape, method) steps.
+    """
+    refs = index_split(directory, config.split)
+    if not refs:
+        raise ValueError(f"{directory} holds no {config.split!r} rows to evaluate")
+    chosen = refs[: config.max_shapes] if config.max_shapes else refs
+    too_small = [r.mesh_id for r in chosen if r.n_points <= max(config.handle_counts)]
+    if too_small:
+        raise ValueError(f"shapes with no more points than handles: {too_small[:5]}")
+    result = EvalResult(config, list(methods), [r.mesh_id for r in chosen])
+    surfaces = functools.lru_cache(maxsize=64)(read_surface)
+    bar = tqdm(total=len(chosen) * (len(methods) + 1), disable=not progress, unit="step")
+    for index, ref in enumerate(chosen):
+        run = _ShapeRun(load_shape(ref), refs, config, surfaces)
+        detail = ShapeDetail(ref.mesh_id, run.shape.points) \
+            if index < config.detail_shapes else None
+        bar.set_description(f"{ref.mesh_id}: {REFERENCE}")
+        reported = len(result.failures)
+        if _reference(run, result, detail):
+            for name, method in methods.items():
+                bar.set_description(f"{ref.mesh_id}: {name}")
+                _run_method(run, name, method, result, detail)
+                bar.update()
+            if detail is not None:
+                result.details.append(detail)
+        else:
+            bar.update(len(methods))
+        bar.update()
+        for failure in result.failures[reported:]:
+            tqdm.write(f"FAILED {failure['mesh_id']} {failure['method']} "
+                       f"h={failure['handles']}: {failure['error']}: {failure['message']}",
+                       file=sys.stderr)
+    bar.close()
+    return result
+

@@ -1,0 +1,190 @@
+"""The Laplacian Learning Network (paper Sec. 3.2-3.3): per-point features, pair heads for
+L_ij = alpha(g) * phi(g) over point pairs, and an inverse-mass head.
+
+One encoder pass per batch gives every point's feature; every pair and every mass of every shape
+is then predicted from those features at once (the public code reruns the encoder for each
+reference point). Each unordered pair {i, j} is evaluated once and its value scattered to both
+(i, j) and (j, i), so the predicted L is exactly symmetric, not merely up to float rounding.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any, NamedTuple
+
+import torch
+from torch import Tensor, nn
+
+from pipelines.laplacian.pointtransformer import Level, PointTransformer
+
+# How the pair feature g = (gamma1(p_i, p_j), gamma2(f_i, f_j)) is built (paper Table 4):
+# "ad_em": gamma1 = absolute difference (AD), gamma2 = element-wise multiplication (EM), the
+# paper's choice; "em_only" / "ad_only": one symmetric function, EM or AD, for both parts.
+PAIR_FEATURES = ("ad_em", "em_only", "ad_only")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that fixes the network's architecture (stored in every checkpoint).
+
+    Attributes
+    ----------
+    channels, blocks, k_encoder, ratio, share
+        Point Transformer widths per level (finest first; channels[0] is the per-point feature
+        width), encoder blocks per level, attention/pooling neighbourhood, kept share of points
+        per level, channels per shared attention weight.
+    head_widths, dropout, negative_slope
+        Hidden widths of the alpha, phi and omega MLPs (each ends in a width-1 layer), their
+        dropout and LeakyReLU slope.
+    pair_feature
+        One of PAIR_FEATURES.
+    use_alpha
+        False is the "no alpha" ablation: L_ij = phi(g) with no edge weight and no W loss.
+    inv_mass_range
+        omega's sigmoid is scaled to (0, inv_mass_range): normalized inverse masses (divided by
+        the shape's mean) exceed 1 at small boundary cells, beyond a bare sigmoid's reach.
+    k_pairs
+        KNN pairs per point that the network is trained and queried on.
+    """
+
+    channels: tuple[int, ...] = (64, 64, 128, 256, 512)
+    blocks: tuple[int, ...] = (1, 1, 1, 1, 1)
+    k_encoder: int = 16
+    ratio: float = 0.25
+    share: int = 8
+    head_widths: tuple[int, ...] = (128, 256)
+    dropout: float = 0.5
+    negative_slope: float = 0.2
+    pair_feature: str = "ad_em"
+    use_alpha: bool = True
+    inv_mass_range: float = 16.0
+    k_pairs: int = 32
+
+    def __post_init__(self) -> None:
+        if self.pair_feature not in PAIR_FEATURES:
+            raise ValueError(f"pair_feature must be one of {PAIR_FEATURES}, "
+                             f"got {self.pair_feature!r}")
+        if len(self.blocks) != len(self.channels):
+            raise ValueError("blocks needs one entry per level of channels")
+
+    def to_json(self) -> str:
+        """The config as a JSON string (what checkpoints store)."""
+        return json.dumps(asdict(self), sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> ModelConfig:
+        """Rebuild from a dict of field values (lists become the tuples the fields hold)."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown model config fields: {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+class Prediction(NamedTuple):
+    """Network outputs for a concatenated batch: L [R, k] and W [R, k] at the queried pairs
+    (W is None without alpha) and the inverse mass [N], all in normalized label units."""
+
+    L: Tensor
+    W: Tensor | None
+    inv_mass: Tensor
+
+
+def mlp_head(c_in: int, widths: tuple[int, ...], dropout: float, slope: float,
+             sigmoid: bool) -> nn.Sequential:
+    """Batch norm of the input, hidden layers of linear, batch norm, LeakyReLU and dropout,
+    then one linear output.
+
+    The input norm puts |p_i - p_j| (about the KNN spacing, ~1e-2 in the unit sphere) on the
+    scale of the feature products; without it the most telling cue for W is learned slowly.
+    """
+    layers: list[nn.Module] = [nn.BatchNorm1d(c_in)]
+    for width in widths:
+        layers += [nn.Linear(c_in, width), nn.BatchNorm1d(width), nn.LeakyReLU(slope),
+                   nn.Dropout(dropout)]
+        c_in = width
+    layers.append(nn.Linear(c_in, 1))
+    if sigmoid:
+        layers.append(nn.Sigmoid())
+    return nn.Sequential(*layers)
+
+
+def pair_feature(kind: str, p_i: Tensor, p_j: Tensor, f_i: Tensor, f_j: Tensor) -> Tensor:
+    """g = (gamma1(p_i, p_j), gamma2(f_i, f_j)): symmetric in i and j for every kind."""
+    if kind == "ad_em":
+        return torch.cat([(p_i - p_j).abs(), f_i * f_j], dim=1)
+    if kind == "em_only":
+        return torch.cat([p_i * p_j, f_i * f_j], dim=1)
+    return torch.cat([(p_i - p_j).abs(), (f_i - f_j).abs()], dim=1)
+
+
+def unordered_pairs(rows: Tensor, partners: Tensor, n: int) -> tuple[Tensor, Tensor, Tensor]:
+    """The distinct unordered pairs {i, j} among the queried (rows[r], partners[r, s]).
+
+    Returns the smaller and larger point index of each distinct pair and, for every queried
+    slot [R, k], the position of its pair in that list. `n` is the number of points.
+    """
+    i = rows.unsqueeze(1).expand_as(partners)
+    keys = torch.minimum(i, partners) * n + torch.maximum(i, partners)
+    distinct, slot = torch.unique(keys.reshape(-1), return_inverse=True)
+    return distinct // n, distinct % n, slot.reshape(partners.shape)
+
+
+class LaplacianNet(nn.Module):
+    """Point Transformer features, then alpha/phi pair heads and the omega mass head."""
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.encoder = PointTransformer(
+            config.channels, config.blocks, config.k_encoder, config.ratio, config.share
+        )
+        width = 3 + config.channels[0]
+        head = (config.head_widths, config.dropout, config.negative_slope)
+        self.phi = mlp_head(width, *head, sigmoid=False)
+        self.alpha = mlp_head(width, *head, sigmoid=True) if config.use_alpha else None
+        self.omega = mlp_head(width, *head, sigmoid=True)
+        # Start omega at the mean normalized inverse mass (1) rather than inv_mass_range / 2.
+        nn.init.constant_(self.omega[-2].bias, -math.log(config.inv_mass_range - 1.0))
+
+    def forward(
+        self,
+        points: Tensor,
+        offsets: Tensor,
+        rows: Tensor,
+        partners: Tensor,
+        levels: list[Level] | None = None,
+    ) -> Prediction:
+        """Predict L and W at pairs (rows[r], partners[r, s]) and every point's inverse mass.
+
+        Parameters
+        ----------
+        points
+            [N, 3] concatenated point clouds.
+        offsets
+            [B + 1] start of each cloud in `points`, then N.
+        rows
+            [R] global indices of the points whose pairs are queried (all N at inference;
+            training may query a subset to bound the cost of the pair heads).
+        partners
+            [R, k] global indices of each queried point's pair partners.
+        levels
+            The encoder's sampling plan for this batch, if already computed (data workers can).
+        """
+        features = self.encoder(points, offsets, levels)
+        low, high, slot = unordered_pairs(rows, partners, len(points))
+        g = pair_feature(self.config.pair_feature, points[low], points[high],
+                         features[low], features[high])
+        value = self.phi(g).squeeze(1)
+        weight = None
+        if self.alpha is not None:
+            weight = self.alpha(g).squeeze(1)
+            value = value * weight
+        inv_mass = self.omega(torch.cat([points, features], dim=1)).squeeze(1)
+        return Prediction(
+            L=value[slot],
+            W=None if weight is None else weight[slot],
+            inv_mass=inv_mass * self.config.inv_mass_range,
+        )

@@ -1,0 +1,67 @@
+"""Assembling L from KNN-pair predictions, and the energy A = L M^-1 L + eps I."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipelines.inference.assemble import assemble_laplacian, energy_matrix
+
+# Four points. Predicted both ways: {0,1} (0.2, 0.4), {0,2} (0.5, 0.9), {1,3} (1.0, 3.0).
+# Predicted one way: {1,2} by 2 (0.7), {2,3} by 3 (0.6). Never: {0,3}.
+KNN = np.array([[1, 2], [0, 3], [1, 0], [1, 2]])
+PAIRS = np.array([[0.2, 0.5], [0.4, 1.0], [0.7, 0.9], [3.0, 0.6]])
+
+
+def test_mutual_keeps_only_pairs_predicted_both_ways_with_their_mean() -> None:
+    L = assemble_laplacian(4, KNN, PAIRS, rule="mutual").toarray()
+    expected = np.zeros((4, 4))
+    expected[0, 1] = expected[1, 0] = 0.3
+    expected[1, 3] = expected[3, 1] = 2.0
+    expected[0, 2] = expected[2, 0] = 0.7
+    np.fill_diagonal(expected, -expected.sum(axis=1))
+    np.testing.assert_allclose(L, expected)
+
+
+def test_union_keeps_one_way_pairs_with_their_single_prediction() -> None:
+    L = assemble_laplacian(4, KNN, PAIRS, rule="union").toarray()
+    assert L[1, 2] == pytest.approx(0.7) and L[2, 1] == pytest.approx(0.7)
+    assert L[2, 3] == pytest.approx(0.6) and L[3, 2] == pytest.approx(0.6)
+    assert L[0, 1] == pytest.approx(0.3) and L[1, 3] == pytest.approx(2.0)
+    assert L[0, 3] == 0
+
+
+@pytest.mark.parametrize("rule", ["mutual", "union"])
+def test_random_predictions_give_symmetric_zero_row_sum_operators(rule: str) -> None:
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(200, 3))
+    order = np.argsort(((points[:, None] - points[None]) ** 2).sum(-1), axis=1)
+    knn = order[:, 1:9]
+    L = assemble_laplacian(200, knn, rng.uniform(-0.2, 1.0, size=knn.shape), rule=rule)
+    assert abs(L - L.T).max() < 1e-12
+    np.testing.assert_allclose(np.asarray(L.sum(axis=1)).ravel(), 0.0, atol=1e-12)
+    mutual = assemble_laplacian(200, knn, np.ones(knn.shape), rule="mutual")
+    union = assemble_laplacian(200, knn, np.ones(knn.shape), rule="union")
+    assert mutual.nnz < union.nnz
+
+
+def test_rejects_self_pairs_repeats_and_unknown_rules() -> None:
+    with pytest.raises(ValueError, match="own neighbour"):
+        assemble_laplacian(2, np.array([[0], [0]]), np.ones((2, 1)))
+    with pytest.raises(ValueError, match="repeat"):
+        assemble_laplacian(3, np.array([[1, 1], [0, 2], [0, 1]]), np.ones((3, 2)))
+    with pytest.raises(ValueError, match="rule"):
+        assemble_laplacian(4, KNN, PAIRS, rule="max")
+
+
+def test_energy_is_positive_definite_with_a_relative_ridge() -> None:
+    L = assemble_laplacian(4, KNN, PAIRS, rule="union")
+    inv_mass = np.array([1.0, 2.0, 0.5, 4.0])
+    plain = (L @ np.diag(inv_mass) @ L.toarray())
+    A = energy_matrix(L, inv_mass, eps=1e-3).toarray()
+    np.testing.assert_allclose(A - plain, 1e-3 * np.diag(plain).mean() * np.eye(4), atol=1e-12)
+    assert np.linalg.eigvalsh(A).min() > 0
+    scaled = energy_matrix(10 * L, inv_mass, eps=1e-3).toarray()
+    np.testing.assert_allclose(scaled, 100 * A, rtol=1e-12)
+    with pytest.raises(ValueError, match="positive"):
+        energy_matrix(L, -inv_mass)

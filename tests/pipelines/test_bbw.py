@@ -1,0 +1,208 @@
+"""BBW with a given energy matrix against libigl's igl.bbw on a real tet mesh."""
+
+from __future__ import annotations
+
+import igl
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+import pipelines.deform.bbw as bbw_module
+from pipelines.deform.bbw import BBWConvergenceError, bbw_weights, solve_bbw
+from pipelines.deform.handles import farthest_point_handles
+from tests.fixtures.tetmesh import biharmonic_energy, capsule_tets
+
+HANDLES = 8
+
+
+@pytest.fixture(scope="module")
+def mesh(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.ndarray]:
+    return capsule_tets(tmp_path_factory.mktemp("tetwild"))
+
+
+@pytest.fixture(scope="module")
+def problem(mesh: tuple[np.ndarray, np.ndarray]) -> tuple[sp.csr_matrix, np.ndarray]:
+    V, T = mesh
+    return biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+
+
+@pytest.fixture(scope="module")
+def igl_weights(mesh: tuple[np.ndarray, np.ndarray], problem) -> np.ndarray:
+    V, T = mesh
+    _, handles = problem
+    raw = igl.bbw(V, T, handles, np.eye(HANDLES))
+    return raw / raw.sum(axis=1, keepdims=True)
+
+
+@pytest.fixture(scope="module")
+def long_mesh(tmp_path_factory: pytest.TempPathFactory) -> tuple[np.ndarray, np.ndarray]:
+    """A capsule four times as long as wide: each weight's support covers only part of it."""
+    return capsule_tets(tmp_path_factory.mktemp("long"), edge_length_fac=0.05, height=4.0,
+                        radius=0.3)
+
+
+def normalized(weights: np.ndarray) -> np.ndarray:
+    return weights / weights.sum(axis=1, keepdims=True)
+
+
+def test_mesh_is_a_real_volume(mesh: tuple[np.ndarray, np.ndarray]) -> None:
+    V, T = mesh
+    assert 300 < len(V) < 3000
+    assert len(np.unique(T)) == len(V)
+
+
+def test_matches_igl_bbw(problem, igl_weights: np.ndarray) -> None:
+    A, handles = problem
+    weights = bbw_weights(A, handles)
+    assert np.abs(weights - igl_weights).max() <= 1e-3
+
+
+def test_weights_are_bounded_partition_of_unity_and_interpolate(problem) -> None:
+    A, handles = problem
+    weights = bbw_weights(A, handles)
+    assert weights.shape == (A.shape[0], HANDLES)
+    assert weights.min() >= 0 and weights.max() <= 1
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(weights[handles], np.eye(HANDLES), atol=1e-12)
+
+
+def test_raw_solution_reports_convergence(problem) -> None:
+    A, handles = problem
+    solution = solve_bbw(A, handles, tol=1e-6)
+    assert solution.iterations.shape == (HANDLES,) and solution.iterations.min() >= 2
+    assert np.all(solution.residual <= 1e-6)
+    # Raw weights are not normalized: some rows sum to more than one.
+    assert solution.weights.sum(axis=1).max() > 1 + 1e-6
+
+
+def test_tolerance_bounds_the_distance_to_a_tighter_solve(problem) -> None:
+    A, handles = problem
+    loose = solve_bbw(A, handles, tol=1e-4).weights
+    tight = solve_bbw(A, handles, tol=1e-8).weights
+    assert 0 < np.abs(loose - tight).max() <= 1e-3
+    assert solve_bbw(A, handles, tol=1e-4).iterations.sum() < solve_bbw(
+        A, handles, tol=1e-8).iterations.sum()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_step_budget_exhaustion_is_an_error(problem, workers: int) -> None:
+    A, handles = problem
+    with pytest.raises(BBWConvergenceError, match="did not converge in 2"):
+        solve_bbw(A, handles, max_iter=2, workers=workers)
+
+
+def test_extrapolation_stops_sooner_at_the_same_accuracy(problem, monkeypatch) -> None:
+    A, handles = problem
+    exact = solve_bbw(A, handles, tol=1e-9).weights
+    extrapolated = solve_bbw(A, handles)
+    # A rate cap of 0 turns the extrapolation off: the estimate is the iterate itself.
+    monkeypatch.setattr(bbw_module, "_MAX_RATE", 0.0)
+    plain = solve_bbw(A, handles)
+    assert extrapolated.iterations.sum() < plain.iterations.sum()
+    assert np.abs(extrapolated.weights - exact).max() <= 3e-5
+    assert np.abs(plain.weights - exact).max() <= 3e-5
+
+
+def test_scaling_the_energy_does_not_change_the_weights(problem) -> None:
+    A, handles = problem
+    np.testing.assert_allclose(bbw_weights(1e6 * A, handles), bbw_weights(A, handles),
+                               atol=1e-6)
+
+
+def test_worker_processes_give_the_same_weights(problem) -> None:
+    A, handles = problem
+    serial = solve_bbw(A, handles, workers=1)
+    parallel = solve_bbw(A, handles, workers=3)
+    np.testing.assert_array_equal(parallel.weights, serial.weights)
+    np.testing.assert_array_equal(parallel.iterations, serial.iterations)
+
+
+def test_rejects_bad_inputs(problem) -> None:
+    A, handles = problem
+    with pytest.raises(ValueError, match="distinct"):
+        bbw_weights(A, np.array([handles[0], handles[0]]))
+    with pytest.raises(ValueError, match="square"):
+        bbw_weights(A[:, :-1], handles)
+    with pytest.raises(ValueError, match="lie in"):
+        bbw_weights(A, np.array([A.shape[0]]))
+    with pytest.raises(ValueError, match="workers"):
+        bbw_weights(A, handles, workers=0)
+
+
+def test_a_part_without_handle_is_reported() -> None:
+    path = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(4, 4)).tolil()
+    path[0, 0] = path[3, 3] = 1.0
+    L = sp.block_diag([path, path]).tocsr()
+    with pytest.raises(ValueError, match="contain no handle"):
+        bbw_weights((L @ L).tocsr(), np.array([0, 1]))
+
+
+def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
+    # Connected, positive semi-definite, but of rank one: no unique minimizer.
+    with pytest.raises(ValueError, match="not positive definite"):
+        bbw_weights(sp.csr_matrix(np.ones((4, 4))), np.array([0]))
+
+
+@pytest.mark.parametrize("margin", [3, 0])
+def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.MonkeyPatch,
+                                           margin: int) -> None:
+    # margin 0 (around the decaying weights and the suspects) keeps too few vertices free, so
+    # the optimality check must grow the support.
+    monkeypatch.setattr(bbw_module, "_SUPPORT_MARGIN", margin)
+    monkeypatch.setattr(bbw_module, "_SUSPECT_MARGIN", margin)
+    V, T = long_mesh
+    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+    solution = solve_bbw(A, handles)
+    # Only zeros fixed by the support reduction are exact (interior points stay inside).
+    assert (solution.weights == 0).any()
+    reference = igl.bbw(V, T, handles, np.eye(HANDLES))
+    assert np.abs(normalized(solution.weights) - normalized(reference)).max() <= 1e-4
+
+
+@pytest.fixture(scope="module")
+def sparse_handle(long_mesh) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """(A_FF, f, free weights) of the long capsule's handle with the most zeros fixed by the
+    support reduction, solved to 1e-8."""
+    V, T = long_mesh
+    A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
+    free = np.setdiff1d(np.arange(len(V)), handles)
+    A_ff, coupling = bbw_module._free_problem(A, handles, free)
+    all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
+    col = int(np.argmax((all_weights == 0).sum(axis=0)))
+    return A_ff, coupling[:, col], all_weights[:, col]
+
+
+def test_optimality_check_flags_a_weight_taken_away(sparse_handle) -> None:
+    A_ff, f, weights = sparse_handle
+    weights = weights.copy()
+    zeros = weights == 0
+    assert zeros.any()
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not (bbw_module._wants_weight(A_ff, gradient, 1e-5) & zeros).any()
+    taken = np.flatnonzero((weights > 0.2) & (weights < 0.8))[0]
+    weights[taken] = 0.0
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert bbw_module._wants_weight(A_ff, gradient, 1e-5)[taken]
+
+
+def test_lobe_check_sees_the_thin_edge_of_a_support_taken_away(sparse_handle) -> None:
+    A_ff, f, weights = sparse_handle
+    energy = bbw_module._ShiftedCholesky(A_ff)
+    energy.factor(np.zeros(A_ff.shape[0]))
+    zeros = weights == 0
+    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not bbw_module._under_a_lobe(energy, gradient, zeros, 1e-5).any()
+    edge = (weights > 1e-4) & (weights < 1e-2)
+    assert edge.sum() > 10
+    taken = np.where(edge, 0.0, weights)
+    gradient = bbw_module._cleaned_gradient(A_ff, f, taken, 1e-5)
+    flagged = bbw_module._under_a_lobe(energy, gradient, zeros | edge, 1e-5)
+    assert flagged[edge].mean() > 0.5 and not flagged[~(zeros | edge)].any()
+
+
+def test_rings_grow_along_the_sparsity_graph() -> None:
+    path = sp.diags([1.0, 2.0, 1.0], [-1, 0, 1], shape=(7, 7), format="csr")
+    seed = np.zeros(7, dtype=bool)
+    seed[3] = True
+    np.testing.assert_array_equal(bbw_module._grown(path, seed, 2),
+                                  [False, True, True, True, True, True, False])

@@ -1,0 +1,281 @@
+"""The deformation benchmark and `popout`: on the shared supervision fixture (shapes without
+subjects: random smooth displacements), on two poses of one bent capsule (correspondence
+targets), and `popout deform` with a network trained for one step."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import trimesh
+from scipy import sparse
+
+from pipelines.cli import main as popout
+from pipelines.evaluation.figures import write_figures
+from pipelines.evaluation.methods import (
+    BASELINES,
+    EnergyMethod,
+    SolverSettings,
+    ground_truth_method,
+)
+from pipelines.evaluation.protocol import EvalConfig, correspondence_targets, evaluate
+from pipelines.evaluation.shapes import EvalShape, index_split, load_shape, read_surface
+from pipelines.evaluation.tables import write_tables
+from pipelines.training.cli import main as train
+from tests.conftest import run_datagen
+
+BASELINE = "nmlap"
+SETTINGS = SolverSettings()
+CAPSULE_HALF_LENGTH = 0.7
+POSE_BENDS = (0.0, 0.9)
+POSE_SCALES = (1.0, 1.3)
+OFFSET = np.array([0.3, 0.0, 1.0])
+
+
+def bend(vertices: np.ndarray, angle: float, scale: float) -> np.ndarray:
+    """Bend a capsule along z (long axis) by `angle` radians over its length, then scale:
+    a smooth map of space, so it says where any point of the rest pose goes."""
+    x, y, z = vertices.T
+    if angle == 0:
+        return vertices * scale
+    radius = 2 * CAPSULE_HALF_LENGTH / angle
+    theta = z / radius
+    return np.stack([radius - (radius - x) * np.cos(theta), y,
+                     (radius - x) * np.sin(theta)], axis=1) * scale
+
+
+@pytest.fixture(scope="module")
+def pose_pair_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Supervision shards of two poses of one subject (same topology), all in the test split."""
+    root = tmp_path_factory.mktemp("poses")
+    meshes = root / "meshes"
+    meshes.mkdir()
+    capsule = trimesh.creation.capsule(height=2 * CAPSULE_HALF_LENGTH - 0.5, radius=0.25,
+                                       count=[12, 12])
+    # Small triangles, so that a surface point carried linearly across a triangle follows the
+    # bend closely.
+    rest = trimesh.Trimesh(*trimesh.remesh.subdivide_to_size(capsule.vertices, capsule.faces,
+                                                             max_edge=0.2))
+    rows = []
+    for p, (angle, scale) in enumerate(zip(POSE_BENDS, POSE_SCALES, strict=True)):
+        posed = trimesh.Trimesh(bend(np.asarray(rest.vertices), angle, scale) + OFFSET,
+                                rest.faces, process=False)
+        posed.export(meshes / f"bar-{p}.ply")
+        rows.append({"file": f"bar-{p}.ply", "subject": "bar", "pose": f"pose-{p:02d}",
+                     "topology": "capsule-12"})
+    pq.write_table(pa.Table.from_pylist(rows), meshes / "metadata.parquet")
+    run_datagen("supervise", "--meshes", str(meshes), "--out", str(root / "data"),
+                "--quality", "fast", "--split-fractions", "0", "0", "1", "--quiet")
+    return root / "data" / "supervision"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(supervision_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny network trained for one step by the `train` command's entry point."""
+    run = tmp_path_factory.mktemp("run")
+    assert train([
+        "--shards", str(supervision_dir), "--out", str(run), "--config", "small",
+        "--channels", "16,16", "--blocks", "1,1", "--head-widths", "16,16", "--epochs", "1",
+        "--max-steps", "1", "--no-progress"]) == 0
+    return run / "last.pt"
+
+
+def test_ground_truth_scores_zero_and_baseline_is_tabled(supervision_dir: Path,
+                                                         tmp_path: Path) -> None:
+    config = EvalConfig(handle_counts=(8, 16), deformations=2, seed=3)
+    methods = {"ground_truth": ground_truth_method(), BASELINE: BASELINES[BASELINE](SETTINGS)}
+    result = evaluate(supervision_dir, methods, config, progress=False)
+    test_rows = index_split(supervision_dir, "test")
+    assert result.shapes == [r.mesh_id for r in test_rows]
+    assert not result.failures
+    truth = [r for r in result.records if r["method"] == "ground_truth"]
+    assert len(truth) == len(test_rows) * 2 * 2
+    assert all(r[m] == 0.0 for r in truth for m in ("weight_l1", "chamfer", "hausdorff"))
+    assert {r["target"] for r in truth} == {"random-0", "random-1"}
+    baseline = [r for r in result.records if r["method"] == BASELINE]
+    assert len(baseline) == len(truth)
+    assert all(r["weight_l1"] > 0 and r["hausdorff"] >= r["chamfer"] > 0 for r in baseline)
+
+    paths = write_tables(result, tmp_path)
+    lines = paths["report.md"].read_text().splitlines()
+    header = next(line for line in lines if line.startswith("| Method"))
+    assert header.split(" | ")[1:4] == ["Weight L1 (x100) h=8", "Weight L1 (x100) h=16",
+                                         "Chamfer h=8"]
+    table_lines = lines[lines.index(header) + 2: lines.index(header) + 4]
+    assert [line.split(" | ")[0] for line in table_lines] == ["| ground_truth", f"| {BASELINE}"]
+    assert table_lines[0].split(" | ")[1] == "0"
+    assert "**Hausdorff**" in paths["report.md"].read_text()
+    with paths["table.csv"].open() as handle:
+        table = list(csv.DictReader(handle))
+    assert [row["method"] for row in table] == ["ground_truth", BASELINE]
+    assert {"weight_l1_8", "chamfer_16", "hausdorff_16", "failures_8", "seconds_16",
+            "shapes_8"} <= set(table[0])
+    with paths["per_shape.csv"].open() as handle:
+        per_shape = list(csv.DictReader(handle))
+    assert len(per_shape) == len(test_rows) * 2 * 2
+    assert {row["deformations"] for row in per_shape} == {"2"}
+
+
+def test_failing_method_is_counted(supervision_dir: Path, tmp_path: Path) -> None:
+    # A zero energy matrix leaves the free points undetermined: the weight solve must fail.
+    def zero_energy(shape: EvalShape) -> sparse.csr_array:
+        return sparse.csr_array((len(shape.points), len(shape.points)))
+
+    config = EvalConfig(handle_counts=(8,), deformations=1)
+    methods = {"zero": EnergyMethod(zero_energy), BASELINE: BASELINES[BASELINE](SETTINGS)}
+    result = evaluate(supervision_dir, methods, config, progress=False)
+    n_shapes = len(result.shapes)
+    assert [f["method"] for f in result.failures] == ["zero"] * n_shapes
+    assert {r["method"] for r in result.records} == {BASELINE}
+    paths = write_tables(result, tmp_path)
+    with paths["table.csv"].open() as handle:
+        table = {row["method"]: row for row in csv.DictReader(handle)}
+    assert table["zero"]["failures_8"] == str(n_shapes)
+    assert table["zero"]["shapes_8"] == "0"
+    assert table[BASELINE]["failures_8"] == "0"
+    with paths["failures.csv"].open() as handle:
+        assert len(list(csv.DictReader(handle))) == n_shapes
+
+
+def test_correspondence_targets_follow_the_other_pose(pose_pair_dir: Path) -> None:
+    refs = index_split(pose_pair_dir, "test")
+    assert [r.pose for r in refs] == ["pose-00", "pose-01"]
+    rest = load_shape(refs[0])
+    other = read_surface(refs[1])
+    surface = trimesh.Trimesh(rest.surface.vertices, rest.surface.faces, process=False)
+    distance = np.abs(trimesh.proximity.signed_distance(surface, rest.points))
+    near_surface = rest.points[distance < 0.01][::7]
+    targets = correspondence_targets(rest.surface, other, near_surface)
+
+    # In world units the rest pose is the capsule moved by OFFSET; the other pose bends it.
+    world = near_surface * rest.surface.scale + rest.surface.center
+    expected = bend((world - OFFSET) / POSE_SCALES[0], POSE_BENDS[1], POSE_SCALES[1]) + OFFSET
+    found = targets * rest.surface.scale + rest.surface.center
+    assert np.abs(expected - world).max() > 0.2
+    assert np.abs(found - expected).max() < 0.01
+    same = correspondence_targets(rest.surface, rest.surface, near_surface)
+    assert np.allclose(same, near_surface)
+
+
+def test_pose_targets_in_the_benchmark(pose_pair_dir: Path, tmp_path: Path) -> None:
+    config = EvalConfig(handle_counts=(8,), deformations=4, detail_shapes=1)
+    result = evaluate(pose_pair_dir, {"ground_truth": ground_truth_method()}, config,
+                      progress=False)
+    targets = {(r["mesh_id"], r["target"]) for r in result.records}
+    assert targets == {("bar-0", "pose:pose-01"), ("bar-1", "pose:pose-00")}
+    figures = write_figures(result, tmp_path)
+    assert [p.name for p in figures] == ["bar-0_h8_weights.png", "bar-0_h8_deformed.png"]
+    assert all(p.stat().st_size > 10_000 for p in figures)
+
+
+def test_popout_evaluate_end_to_end(supervision_dir: Path, checkpoint: Path,
+                                    tmp_path: Path) -> None:
+    out = tmp_path / "report"
+    assert popout(["evaluate", "--shards", str(supervision_dir), "--checkpoint",
+                   str(checkpoint), "--handles", "8", "--methods", "learned", BASELINE,
+                   "--deformations", "2", "--out", str(out), "--quiet"]) == 0
+    for name in ("report.md", "table.csv", "per_shape.csv", "failures.csv"):
+        assert (out / name).is_file()
+    assert sorted(p.suffix for p in (out / "figures").iterdir()) == [".png", ".png"]
+    with (out / "table.csv").open() as handle:
+        assert [row["method"] for row in csv.DictReader(handle)] == ["learned", BASELINE]
+
+
+def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
+                                       capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["evaluate", "--shards", str(supervision_dir), "--out", str(tmp_path / "r")]
+    cases = [
+        (base + ["--methods", "learned"], "method 'learned' needs --checkpoint"),
+        (base + ["--methods", "nope"], "unknown methods ['nope']"),
+        (base + ["--max-shapes", "0"], "--max-shapes must be at least 1"),
+        (base + ["--bbw-workers", "0"], "--bbw-workers must be at least 1"),
+        (["evaluate", "--shards", str(tmp_path / "none"), "--out", str(tmp_path / "r"),
+          "--methods", BASELINE], "does not exist"),
+    ]
+    for args, message in cases:
+        assert popout(args) == 2
+        error = capsys.readouterr().err
+        assert error.startswith("error: ") and message in error and error.count("\n") == 1
+    assert not (tmp_path / "r").exists()
+
+
+def _write_inputs(folder: Path, points: np.ndarray, handles: list[int],
+                  targets: np.ndarray) -> list[Path]:
+    trimesh.PointCloud(points).export(folder / "in.ply")
+    (folder / "handles.txt").write_text("".join(f"{i}\n" for i in handles))
+    (folder / "targets.txt").write_text("".join(" ".join(map(str, t)) + "\n" for t in targets))
+    return [folder / "in.ply", folder / "handles.txt", folder / "targets.txt"]
+
+
+def _deform_args(files: list[Path], checkpoint: Path, out: Path) -> list[str]:
+    return ["deform", "--points", str(files[0]), "--handles", str(files[1]), "--targets",
+            str(files[2]), "--checkpoint", str(checkpoint), "--out", str(out)]
+
+
+def test_popout_deform_end_to_end(supervision_dir: Path, checkpoint: Path,
+                                  tmp_path: Path) -> None:
+    points = load_shape(index_split(supervision_dir, "test")[0]).points * 2.0 + 5.0
+    handles = [0, 40, 80, 120]
+    moved = points[handles] + np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 0], [0.1, 0.1, 0.1]])
+    files = _write_inputs(tmp_path, points, handles, moved)
+    out, weights_out = tmp_path / "out.ply", tmp_path / "w.npy"
+    args = _deform_args(files, checkpoint, out) + ["--weights-out", str(weights_out)]
+    assert popout(args) == 0
+    deformed = np.asarray(trimesh.load(out).vertices)
+    weights = np.load(weights_out)
+    assert deformed.shape == points.shape and weights.shape == (len(points), len(handles))
+    assert np.allclose(weights.sum(axis=1), 1.0)
+    assert np.allclose(deformed[handles], moved, atol=1e-5)
+
+    # The same translation on every handle moves every point by it (partition of unity).
+    files = _write_inputs(tmp_path, points, handles, points[handles] + [0.5, -0.25, 1.0])
+    assert popout(_deform_args(files, checkpoint, out)) == 0
+    assert np.allclose(np.asarray(trimesh.load(out).vertices), points + [0.5, -0.25, 1.0],
+                       atol=1e-5)
+
+    # Handles given as positions snap to the nearest points: the same weights as indices.
+    (tmp_path / "positions.txt").write_text(
+        "".join(" ".join(map(str, p + 1e-4)) + "\n" for p in points[handles]))
+    snapped_weights = tmp_path / "w2.npy"
+    assert popout(_deform_args([files[0], tmp_path / "positions.txt", files[2]], checkpoint,
+                               out) + ["--weights-out", str(snapped_weights)]) == 0
+    assert np.array_equal(np.load(snapped_weights), weights)
+
+    # One rigid motion (12 numbers per line: a 3x4 [R | t]) on every handle moves the whole
+    # cloud rigidly.
+    rotation = trimesh.transformations.rotation_matrix(0.7, [0, 0, 1])[:3, :3]
+    shift = np.array([1.0, -2.0, 0.5])
+    motion = np.hstack([rotation, shift[:, None]]).ravel()
+    files = _write_inputs(tmp_path, points, handles, np.tile(motion, (len(handles), 1)))
+    assert popout(_deform_args(files, checkpoint, out)) == 0
+    assert np.allclose(np.asarray(trimesh.load(out).vertices), points @ rotation.T + shift,
+                       atol=1e-4)
+
+
+def test_popout_deform_bad_files(checkpoint: Path, tmp_path: Path,
+                                 capsys: pytest.CaptureFixture[str]) -> None:
+    points = trimesh.creation.icosphere(subdivisions=2).vertices
+    ply, handles, targets = _write_inputs(tmp_path, points, [0, 5], np.zeros((2, 3)))
+    for name, text in {"far.txt": "0\n999\n", "same.txt": "3\n3\n",
+                       "three.txt": "0 0 0\n1 1 1\n2 2 2\n",
+                       "four.txt": "0 0 0 1\n1 1 1 1\n"}.items():
+        (tmp_path / name).write_text(text)
+    out = tmp_path / "out.ply"
+    cases = [
+        ([tmp_path / "none.ply", handles, targets], checkpoint, "does not exist"),
+        ([ply, tmp_path / "missing.txt", targets], checkpoint, "does not exist"),
+        ([ply, tmp_path / "far.txt", targets], checkpoint, "index 999 is outside the 162"),
+        ([ply, tmp_path / "same.txt", targets], checkpoint, "two handles are the same point"),
+        ([ply, handles, tmp_path / "three.txt"], checkpoint, "has 3 lines but there are 2"),
+        ([ply, handles, tmp_path / "four.txt"], checkpoint, "3x4 affine"),
+        ([ply, handles, targets], tmp_path / "none.pt", "checkpoint"),
+    ]
+    for files, model, message in cases:
+        assert popout(_deform_args(files, model, out)) == 2
+        error = capsys.readouterr().err
+        assert error.startswith("error: ") and message in error and error.count("\n") == 1
+    assert not out.exists()
