@@ -108,7 +108,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from schemas import table_from_rows
+from schemas import atomic_path, atomic_write_bytes, table_from_rows
 
 KIND = "characters"
 METADATA_FILE = "metadata.parquet"
@@ -486,13 +486,6 @@ def _ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return mesh.export(file_type="ply", encoding="binary", vertex_normal=False)
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to a hidden temporary beside `path`, then rename it into place."""
-    temporary = path.with_name(f".{path.name}.partial")
-    temporary.write_bytes(data)
-    os.replace(temporary, path)
-
-
 def _store_mesh(path: Path, data: bytes) -> None:
     """Write a mesh unless an identical file is there already (a rerun skips it).
 
@@ -506,7 +499,7 @@ def _store_mesh(path: Path, data: bytes) -> None:
             )
         return
     path.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(path, data)
+    atomic_write_bytes(path, data)
 
 
 def _subject_rows(model: Any, labels: np.ndarray, faces: np.ndarray, watertight: bool,
@@ -584,7 +577,6 @@ def write_characters(out: Path, subjects: int, poses: int, seed: int,
                 rows.append(row)
                 bar.update()
     metadata = out / METADATA_FILE
-    temporary = metadata.with_name(f".{metadata.name}.partial")
-    pq.write_table(table_from_rows(rows, KIND), temporary)
-    os.replace(temporary, metadata)
+    with atomic_path(metadata) as partial:
+        pq.write_table(table_from_rows(rows, KIND), partial)
     return metadata

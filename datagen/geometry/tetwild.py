@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import subprocess
 import sys
 import tempfile
@@ -21,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from datagen.geometry.errors import InputError
+from schemas import atomic_path
 
 
 @dataclass(frozen=True)
@@ -86,9 +86,8 @@ def tetrahedralize(
         with np.load(result) as data:
             tet_vertices, tets = data["vertices"], data["tets"]
         tet_vertices, tets = _clean(tet_vertices, tets)
-        partial = scratch_dir / "cache.npz"
-        np.savez(partial, vertices=tet_vertices, tets=tets, seconds=np.float64(seconds))
-        os.replace(partial, cached)
+        with atomic_path(cached) as partial, open(partial, "wb") as handle:
+            np.savez(handle, vertices=tet_vertices, tets=tets, seconds=np.float64(seconds))
     return TetMesh(tet_vertices, tets, seconds)
 
 

@@ -12,7 +12,6 @@ import fcntl
 import hashlib
 import json
 import multiprocessing as mp
-import os
 import sys
 import threading
 import time
@@ -208,13 +207,10 @@ def write_shard(rows: list[dict[str, Any]], kind: str, path: Path, unit_key: str
     table = table.replace_schema_metadata(metadata)
     per_row = max(1, table.nbytes // max(1, table.num_rows))
     path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    pq.write_table(
-        table, partial, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd"
-    )
-    with open(partial, "rb") as handle:
-        os.fsync(handle.fileno())
-    os.replace(partial, path)
+    with schemas.atomic_path(path) as partial:
+        pq.write_table(
+            table, partial, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd"
+        )
     return path.name
 
 
@@ -226,9 +222,7 @@ def _read_manifest(out: Path) -> dict[str, Any]:
 
 
 def _write_json_atomic(path: Path, document: dict[str, Any]) -> None:
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_text(json.dumps(document, indent=1, sort_keys=True))
-    os.replace(partial, path)
+    schemas.atomic_write_bytes(path, json.dumps(document, indent=1, sort_keys=True).encode())
 
 
 def _package_versions() -> dict[str, str]:
@@ -267,9 +261,8 @@ def _remove_stale_shards(stage: Stage, out: Path, units: dict[str, dict[str, Any
 
 def _write_failures(out: Path, failures: list[dict[str, Any]]) -> None:
     table = schemas.table_from_rows(failures, "failures")
-    partial = out / f".{FAILURES}.partial"
-    pq.write_table(table, partial)
-    os.replace(partial, out / FAILURES)
+    with schemas.atomic_path(out / FAILURES) as partial:
+        pq.write_table(table, partial)
 
 
 def _iterate_units(

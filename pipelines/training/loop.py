@@ -32,6 +32,7 @@ from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+import schemas
 from pipelines.data.stream import Batch, SupervisionStream
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
@@ -229,9 +230,8 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
         "progress": asdict(progress),
         "rng": rng_states,
     }
-    partial_path = path.with_name(f".{path.name}.partial")
-    torch.save(state, partial_path)
-    os.replace(partial_path, path)
+    with schemas.atomic_path(path) as partial:
+        torch.save(state, partial)
 
 
 def _rng_state() -> dict[str, Any]:

@@ -45,7 +45,7 @@ def test_knn_puts_duplicates_first_and_drops_self_beyond_k_copies() -> None:
 def test_knn_does_not_depend_on_the_thread_count(monkeypatch: pytest.MonkeyPatch) -> None:
     points = np.round(np.random.default_rng(5).normal(size=(2000, 3)), 1)  # many exact ties
     many = knn_pairs(points, 16)
-    monkeypatch.setattr("datagen.pairs.usable_cpus", lambda: 1)
+    monkeypatch.setattr("datagen.geometry.pairs.usable_cpus", lambda: 1)
     np.testing.assert_array_equal(knn_pairs(points, 16), many)
 
 
