@@ -26,6 +26,7 @@ from pipelines.evaluation.methods import (
 from pipelines.evaluation.protocol import EvalConfig, evaluate
 from pipelines.evaluation.tables import markdown_table, write_tables
 from pipelines.inference.predict import load_model
+from schemas.conventions import SPLITS, to_unit_sphere
 
 LEARNED = "learned"
 GROUND_TRUTH = "ground_truth"
@@ -80,16 +81,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def normalize_points(points: np.ndarray) -> np.ndarray:
-    """Points in the frame the network was trained in (the shards' convention): the
-    bounding-box centre at the origin and the farthest point at distance 1."""
-    center = (points.min(0) + points.max(0)) / 2
-    scale = float(np.linalg.norm(points - center, axis=1).max())
-    if scale <= 0:
-        raise ValueError("the point cloud has no extent (all points coincide)")
-    return (points - center) / scale
-
-
 def _read_points(path: Path) -> np.ndarray:
     """The vertices of a point cloud (or mesh) file."""
     _require_file(path, "point cloud")
@@ -111,7 +102,7 @@ def _deform(args: argparse.Namespace) -> int:
         raise ValueError(f"{len(handles)} handles but only {len(points)} points")
     model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
     settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
-    A = learned_energy(model, normalize_points(points), settings.eps)
+    A = learned_energy(model, to_unit_sphere(points)[0], settings.eps)
     weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
     if targets.ndim == 3:
         deformed = deform_affine(points, weights, targets)
@@ -164,7 +155,7 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
                         help="target deformations per shape (default 4)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the handles, pose choices and random displacements")
-    parser.add_argument("--split", default="test", choices=["train", "val", "test"],
+    parser.add_argument("--split", default="test", choices=SPLITS,
                         help="split to evaluate (default test)")
     parser.add_argument("--displacement", type=float, default=0.1,
                         help="largest random smooth handle displacement for shapes without "

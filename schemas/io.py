@@ -102,9 +102,10 @@ def check_version(schema: pa.Schema, kind: str, where: str = "table") -> None:
     if found_kind != kind:
         raise SchemaError(f"{where}: expected a {kind!r} shard, found kind {found_kind!r}")
     if found_version != str(expected):
+        remedy = schema_document(kind).get("regenerate", "regenerate the shards")
         raise SchemaError(
             f"{where}: {kind} schema version {found_version} but this code reads version "
-            f"{expected}; regenerate the shards or install the matching version"
+            f"{expected}; {remedy} (or install the version that wrote them)"
         )
 
 

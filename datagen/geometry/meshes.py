@@ -8,6 +8,7 @@ import numpy as np
 import trimesh
 
 from datagen.geometry.errors import InputError
+from schemas.conventions import to_unit_sphere
 
 MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 
@@ -46,17 +47,15 @@ def check_surface(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
 
 
 def normalize(mesh: trimesh.Trimesh) -> tuple[trimesh.Trimesh, np.ndarray, float]:
-    """Move the bounding-box centre to the origin and scale the farthest vertex to radius 1.
+    """The mesh in the normalized frame (`schemas.conventions.unit_sphere`).
 
     Returns the normalized copy, the centre and the scale: original = normalized * scale + centre.
     """
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
-    scale = float(np.linalg.norm(vertices - center, axis=1).max())
-    if not scale > 0:
-        raise InputError("normalize", "all vertices coincide")
-    normalized = trimesh.Trimesh((vertices - center) / scale, mesh.faces, process=False)
-    return normalized, center, scale
+    try:
+        vertices, center, scale = to_unit_sphere(mesh.vertices)
+    except ValueError as exc:
+        raise InputError("normalize", "all vertices coincide") from exc
+    return trimesh.Trimesh(vertices, mesh.faces, process=False), center, scale
 
 
 def is_watertight(mesh: trimesh.Trimesh) -> bool:

@@ -53,14 +53,6 @@ def check_operators(ops: Operators, vertices: np.ndarray, tets: np.ndarray) -> N
         )
 
 
-def upper_triangle(L: sp.csr_matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """COO rows, columns and values of L's upper triangle, diagonal included, row-major."""
-    upper = sp.triu(L, format="csr")
-    upper.sort_indices()
-    coo = upper.tocoo()
-    return coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data.astype(np.float64)
-
-
 def negative_fraction(L: sp.csr_matrix) -> float:
     """Share of nonzero off-diagonal entries that are negative (obtuse dihedral angles)."""
     off = sp.triu(L, k=1).tocoo().data

@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 
 import schemas
 from datagen.jobs.runner import committed_shards, read_failures
+from schemas.conventions import SPLITS
 
 STAT_COLUMNS = ("split", "n_points", "n_tets", "L_knn", "W_knn", "inv_mass", "negative_L_fraction")
 
@@ -45,7 +46,7 @@ def dataset_summary(out: Path, kind: str, details: bool = False) -> str:
 def _supervision_lines(tables: list[pa.Table]) -> list[str]:
     table = pa.concat_tables(tables)
     lines = [f"samples: {table.num_rows}"]
-    for split in ("train", "val", "test"):
+    for split in SPLITS:
         part = table.filter(pc.equal(table["split"], split))
         points = pc.sum(part["n_points"]).as_py() or 0
         lines.append(f"  {split:5s}: {part.num_rows:5d} shapes, {points:8d} points")

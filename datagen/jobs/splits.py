@@ -1,24 +1,10 @@
-"""Train/val/test assignment by group key, stable under added inputs and worker order."""
+"""The split group of an input (`schemas.conventions.assign_split` maps a group to a split)."""
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
-import numpy as np
-
 from datagen.jobs.runner import InputItem
-
-SPLITS = ("train", "val", "test")
-
-
-def assign_split(group: str, seed: int, fractions: tuple[float, float, float]) -> str:
-    """Deterministic train/val/test from the group key and seed alone, so one group never
-    lands in two splits and adding inputs never moves existing groups."""
-    digest = hashlib.sha256(f"{seed}\0{group}".encode()).digest()
-    u = int.from_bytes(digest[:8], "big") / 2**64
-    edges = np.cumsum(fractions) / sum(fractions)
-    return SPLITS[int(np.searchsorted(edges, u, side="right"))]
 
 
 def group_key(item: InputItem, split_by: str) -> str:

@@ -165,12 +165,6 @@ def view_directions(points_camera: np.ndarray, camera: Camera) -> np.ndarray:
     return -points_camera / np.linalg.norm(points_camera, axis=-1, keepdims=True)
 
 
-def bounding_sphere(vertices: np.ndarray) -> tuple[np.ndarray, float]:
-    """Centre of the bounding box and the largest vertex distance from it."""
-    center = (vertices.min(axis=0) + vertices.max(axis=0)) / 2.0
-    return center, float(np.linalg.norm(vertices - center, axis=1).max())
-
-
 def orbit_direction(azimuth: float, elevation: float, up: str) -> np.ndarray:
     """Unit vector at (azimuth, elevation) in radians about the up axis; azimuth 0 lies on the
     first horizontal axis (x for z-up, z for y-up), counter-clockwise seen from above."""

@@ -1,6 +1,6 @@
 """The `render` stage (one mesh -> its views and its reconstructor samples) and its commands.
 
-Every random draw of a mesh comes from `item_rng(seed, mesh bytes, salt)` with one salt per
+Every random draw of a mesh comes from `keyed_rng(seed, mesh bytes, salt)` with one salt per
 concern (cameras, lights, render seeds, albedo, samples), and all of them happen before a back
 end is chosen: the back end never changes the cameras, lights or samples of a seed.
 """
@@ -25,9 +25,8 @@ from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import MESH_EXTENSIONS, is_watertight, load_mesh
 from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import InputItem, RunSummary, Stage, run_stage
-from datagen.jobs.seeding import item_rng
 from datagen.jobs.sources import find_meshes
-from datagen.jobs.splits import assign_split, group_key
+from datagen.jobs.splits import group_key
 from datagen.render.backends.base import (
     BACKENDS,
     RenderedView,
@@ -35,10 +34,11 @@ from datagen.render.backends.base import (
     RenderSettings,
     make_backend,
 )
-from datagen.render.cameras import UP_AXES, Camera, CameraRanges, bounding_sphere, sample_cameras
+from datagen.render.cameras import UP_AXES, Camera, CameraRanges, sample_cameras
 from datagen.render.lights import LIGHT_KINDS, Environment, Light, LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, SurfaceMaterial, mesh_material
 from datagen.render.samples import ReconSamples, SampleRanges, recon_samples
+from schemas.conventions import assign_split, keyed_rng, unit_sphere
 
 STAGE = "render"
 OUTPUTS = ("render", "recon_samples")
@@ -246,18 +246,18 @@ def process_render(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
     if job.require_watertight and not watertight:
         raise InputError("check", "the surface is not watertight (open or non-manifold edges) "
                          "and --require-watertight is set")
-    center, radius = bounding_sphere(np.asarray(mesh.vertices, dtype=np.float64))
-    cameras = sample_cameras(item_rng(job.seed, item.sha256, "cameras"), center, radius,
+    center, radius = unit_sphere(np.asarray(mesh.vertices, dtype=np.float64))
+    cameras = sample_cameras(keyed_rng(job.seed, item.sha256, "cameras"), center, radius,
                              job.views, job.size, job.size, job.cameras)
-    light_rng = item_rng(job.seed, item.sha256, "lights")
+    light_rng = keyed_rng(job.seed, item.sha256, "lights")
     lighting = [sample_lights(light_rng, center, radius, camera, job.lights)
                 for camera in cameras]
-    render_seeds = item_rng(job.seed, item.sha256, "render").integers(0, 2**31 - 1, job.views)
-    material = mesh_material(mesh, item_rng(job.seed, item.sha256, "albedo"), job.albedo,
+    render_seeds = keyed_rng(job.seed, item.sha256, "render").integers(0, 2**31 - 1, job.views)
+    material = mesh_material(mesh, keyed_rng(job.seed, item.sha256, "albedo"), job.albedo,
                              body_parts(item, mesh))
     render_mesh = RenderMesh.from_trimesh(mesh, material)
     samples = recon_samples(mesh, render_mesh.normals, material, radius,
-                            item_rng(job.seed, item.sha256, "samples"), job.samples)
+                            keyed_rng(job.seed, item.sha256, "samples"), job.samples)
     identity = _identity(item, job)
     backend = make_backend(job.renderer, job.settings)
     backend.load(render_mesh)

@@ -11,16 +11,12 @@ from typing import Any
 import numpy as np
 
 from datagen.geometry.meshes import is_watertight, load_mesh, normalize
-from datagen.geometry.operators import (
-    check_operators,
-    negative_fraction,
-    upper_triangle,
-    volume_operators,
-)
+from datagen.geometry.operators import check_operators, negative_fraction, volume_operators
 from datagen.geometry.pairs import pair_labels
 from datagen.geometry.tetwild import PRESETS, TetParams, signed_volumes, tetrahedralize
 from datagen.jobs.runner import InputItem, Stage
-from datagen.jobs.splits import assign_split, group_key
+from datagen.jobs.splits import group_key
+from schemas.conventions import assign_split, upper_triangle
 
 
 def supervision_stage(

@@ -13,7 +13,6 @@ Point clouds of different sizes are concatenated; `offsets` marks where each one
 
 from __future__ import annotations
 
-import re
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
@@ -28,10 +27,9 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
+from pipelines.data.index import RowGroup, index_shards
 from pipelines.laplacian.pointtransformer import Level
 
-KIND = "supervision"
-SPLITS = ("train", "val", "test")
 PAIR_SAMPLING = ("knn", "uniform")
 KNN_COLUMNS = ["sample_id", "n_points", "k", "points", "knn", "L_knn", "W_knn", "inv_mass"]
 FULL_L_COLUMNS = ["L_rows", "L_cols", "L_vals"]
@@ -42,80 +40,6 @@ FULL_L_COLUMNS = ["L_rows", "L_cols", "L_vals"]
 _ORDER, _BUFFER, _BATCH = 1, 2, 3
 
 Planner = Callable[[Tensor, Tensor], list[Level]]
-
-
-def find_shards(directory: Path) -> list[Path]:
-    """The Parquet shards of a `DATA/supervision` directory, in name order."""
-    directory = Path(directory)
-    if not directory.is_dir():
-        raise ValueError(f"shard directory {directory} does not exist")
-    shards = sorted(directory.glob("*.parquet"))
-    if not shards:
-        raise ValueError(
-            f"no supervision shards (*.parquet) in {directory}; run `datagen supervise` first"
-        )
-    return shards
-
-
-def label_scales(schema: pa.Schema) -> dict[str, str]:
-    """Label column -> the per-row column it is divided by, as the schema metadata says.
-
-    The `label_normalization` entry of the supervision metadata names, for each label, "the
-    row's <column>"; that column must exist in the schema.
-    """
-    rules = schemas.schema_metadata(schema).get("label_normalization", {})
-    scales = {}
-    for label in ("L_knn", "inv_mass"):
-        found = re.search(r"row's (\w+)", str(rules.get(label, "")))
-        if found is None or found.group(1) not in schema.names:
-            raise schemas.SchemaError(
-                f"the shard metadata does not say which column normalizes {label}"
-            )
-        scales[label] = found.group(1)
-    return scales
-
-
-@dataclass(frozen=True)
-class RowGroup:
-    """Rows of one split inside one Parquet row group."""
-
-    path: Path
-    index: int
-    rows: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class ShardIndex:
-    """Where a split's rows are, the KNN size k of the data, and the label scale columns."""
-
-    groups: tuple[RowGroup, ...]
-    k: int
-    scales: dict[str, str]
-
-    @property
-    def n_rows(self) -> int:
-        return sum(len(group.rows) for group in self.groups)
-
-
-def index_shards(directory: Path, split: str) -> ShardIndex:
-    """Check every shard's contract and find the row groups holding rows of `split`."""
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-    groups, ks, scales = [], set(), None
-    for path in find_shards(directory):
-        file = pq.ParquetFile(path)
-        schemas.check_version(file.schema_arrow, KIND, where=str(path))
-        scales = scales or label_scales(file.schema_arrow)
-        for index in range(file.num_row_groups):
-            table = file.read_row_group(index, columns=["split", "k"])
-            splits = table.column("split").to_numpy(zero_copy_only=False)
-            rows = tuple(int(r) for r in np.flatnonzero(splits == split))
-            if rows:
-                groups.append(RowGroup(path, index, rows))
-                ks.update(np.asarray(table.column("k"))[list(rows)].tolist())
-    if len(ks) > 1:
-        raise ValueError(f"shards in {directory} mix KNN sizes k={sorted(ks)}; use one datagen run")
-    return ShardIndex(tuple(groups), ks.pop() if ks else 0, scales or {})
 
 
 @dataclass

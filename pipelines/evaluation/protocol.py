@@ -12,7 +12,6 @@ a failure record (with its error) for that shape, never a silent gap.
 from __future__ import annotations
 
 import functools
-import hashlib
 import sys
 import time
 from collections.abc import Callable
@@ -22,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from pipelines.data.index import index_shards
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
 from pipelines.evaluation.methods import SolverSettings, WeightMethod, ground_truth_method
@@ -30,11 +30,11 @@ from pipelines.evaluation.shapes import (
     EvalShape,
     RowRef,
     Surface,
-    index_split,
     load_shape,
     other_poses,
     read_surface,
 )
+from schemas.conventions import keyed_rng
 
 METRICS = ("weight_l1", "chamfer", "hausdorff")
 # The method name of the reference weights in failures and pictures.
@@ -124,13 +124,6 @@ class EvalResult:
     details: list[ShapeDetail] = field(default_factory=list)
 
 
-def shape_rng(seed: int, sample_id: str) -> np.random.Generator:
-    """A shape's generator: a function of the seed and the sample alone, so a shape gets the
-    same handles and deformations whichever other shapes are evaluated."""
-    digest = int.from_bytes(hashlib.sha256(sample_id.encode()).digest()[:8], "big")
-    return np.random.default_rng([seed, digest])
-
-
 def plan_deformations(ref: RowRef, refs: list[RowRef], count: int,
                       rng: np.random.Generator) -> list[Deformation]:
     """Up to `count` other poses of the subject (drawn without replacement), or `count` random
@@ -189,7 +182,7 @@ class _ShapeRun:
     def __init__(self, shape: EvalShape, refs: list[RowRef], config: EvalConfig,
                  surfaces: Callable[[RowRef], Surface]) -> None:
         self.shape, self.config = shape, config
-        rng = shape_rng(config.seed, shape.ref.sample_id)
+        rng = keyed_rng(config.seed, shape.ref.sample_id)  # the same draw whatever else is run
         fps_seed = int(rng.integers(2**31))
         self.plan = plan_deformations(shape.ref, refs, config.deformations, rng)
         self.handles = {c: np.asarray(farthest_point_handles(shape.points, c, fps_seed))
@@ -286,7 +279,7 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     progress
         Show a progress bar over (shape, method) steps.
     """
-    refs = index_split(directory, config.split)
+    refs = list(index_shards(directory, config.split).refs)
     if not refs:
         raise ValueError(f"{directory} holds no {config.split!r} rows to evaluate")
     chosen = refs[: config.max_shapes] if config.max_shapes else refs

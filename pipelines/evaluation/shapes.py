@@ -9,7 +9,6 @@ a shape its target handle positions.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -17,27 +16,11 @@ import pyarrow.parquet as pq
 from scipy import sparse
 
 import schemas
-from pipelines.data.stream import SPLITS, find_shards
+from pipelines.data.index import RowRef
+from schemas.conventions import full_laplacian
 
-KIND = "supervision"
-INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "n_points"]
 SURFACE_COLUMNS = ["surface_vertices", "surface_faces", "center", "scale"]
 SHAPE_COLUMNS = ["points", "mass", "L_rows", "L_cols", "L_vals", *SURFACE_COLUMNS]
-
-
-@dataclass(frozen=True)
-class RowRef:
-    """Where one row of the split lives, and what identifies it."""
-
-    path: Path
-    group: int
-    row: int
-    sample_id: str
-    mesh_id: str
-    subject: str | None
-    pose: str | None
-    topology: str | None
-    n_points: int
 
 
 @dataclass(frozen=True)
@@ -80,25 +63,6 @@ def _read_row(ref: RowRef, columns: list[str]) -> pa.Table:
     return table.slice(ref.row, 1)
 
 
-def index_split(directory: Path, split: str = "test") -> list[RowRef]:
-    """Every row of `split` in a `DATA/supervision` folder, after checking each shard's
-    kind and version."""
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {SPLITS}, got {split!r}")
-    refs = []
-    for path in find_shards(directory):
-        file = pq.ParquetFile(path)
-        schemas.check_version(file.schema_arrow, KIND, where=str(path))
-        for group in range(file.num_row_groups):
-            rows = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
-            refs += [
-                RowRef(path, group, i, r["sample_id"], r["mesh_id"], r["subject"], r["pose"],
-                       r["topology"], int(r["n_points"]))
-                for i, r in enumerate(rows) if r["split"] == split
-            ]
-    return refs
-
-
 def read_surface(ref: RowRef) -> Surface:
     """A row's normalized input surface and its normalization transform."""
     table = _read_row(ref, SURFACE_COLUMNS)
@@ -112,20 +76,6 @@ def _surface(table: pa.Table) -> Surface:
         center=np.asarray(table.column("center")[0].as_py(), dtype=np.float64),
         scale=float(table.column("scale")[0].as_py()),
     )
-
-
-def full_laplacian(n: int, rows: np.ndarray, cols: np.ndarray, vals: np.ndarray
-                   ) -> sparse.csr_array:
-    """The full symmetric L from its upper triangle (diagonal included) in COO form."""
-    if len(rows) != len(cols) or len(rows) != len(vals):
-        raise schemas.SchemaError("L_rows, L_cols and L_vals differ in length")
-    if len(rows) and (np.any(rows > cols) or max(rows.max(), cols.max()) >= n):
-        raise schemas.SchemaError("L COO entries are not an upper triangle over the points")
-    off = rows != cols
-    all_rows = np.concatenate([rows, cols[off]])
-    all_cols = np.concatenate([cols, rows[off]])
-    all_vals = np.concatenate([vals, vals[off]])
-    return sparse.csr_array((all_vals, (all_rows, all_cols)), shape=(n, n))
 
 
 def load_shape(ref: RowRef) -> EvalShape:

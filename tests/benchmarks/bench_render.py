@@ -26,10 +26,11 @@ from datagen.characters.stage import write_characters
 from datagen.geometry.meshes import load_mesh
 from datagen.jobs.runner import InputItem, hash_file, write_shard
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
-from datagen.render.cameras import CameraRanges, bounding_sphere, sample_cameras
+from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, mesh_material
 from datagen.render.stage import RenderJob, process_render, render_stage
+from schemas.conventions import unit_sphere
 
 # Reference renderers are kept: deleting one terminates the EGL display, and with it the
 # context of every renderer in the process.
@@ -60,7 +61,7 @@ def pyrender_reference(mesh: RenderMesh, size: int, repeats: int) -> float:
         np.infty = np.inf  # pyrender 0.1.45 still uses np.infty, which NumPy 2 removed
     import pyrender
 
-    camera = sample_cameras(np.random.default_rng(0), *bounding_sphere(mesh.vertices), 1, size,
+    camera = sample_cameras(np.random.default_rng(0), *unit_sphere(mesh.vertices), 1, size,
                             size, CameraRanges(projection="perspective"))[0]
     (fx, _, cx), (_, fy, cy), _ = camera.K
     primitive = pyrender.Primitive(
@@ -85,7 +86,7 @@ def mitsuba_reference(mesh: RenderMesh, size: int, spp: int, repeats: int) -> fl
     from datagen import pathtrace
 
     mi.set_variant(pathtrace.select_variant())
-    center, radius = bounding_sphere(mesh.vertices)
+    center, radius = unit_sphere(mesh.vertices)
     scene = mi.load_dict({
         "type": "scene",
         "integrator": {"type": "path", "max_depth": 4, "hide_emitters": True},
@@ -103,7 +104,7 @@ def mitsuba_reference(mesh: RenderMesh, size: int, spp: int, repeats: int) -> fl
 
 def backend_seconds(name: str, mesh: RenderMesh, size: int, views: int, spp: int) -> float:
     """Seconds per view of the back end alone over stage-like random cameras and lights."""
-    center, radius = bounding_sphere(mesh.vertices)
+    center, radius = unit_sphere(mesh.vertices)
     rng = np.random.default_rng(1)
     cameras = sample_cameras(rng, center, radius, views, size, size, CameraRanges())
     lighting = [sample_lights(rng, center, radius, c, LightRanges()) for c in cameras]

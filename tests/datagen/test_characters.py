@@ -142,7 +142,8 @@ def test_rerun_skips_complete_meshes_and_refuses_foreign_ones(run: Path, tmp_pat
     partial = original[killed.relative_to(out).as_posix()][:100]
     killed.with_name(".pose-01.ply.partial").write_bytes(partial)
     write_characters(out, SUBJECTS, POSES, SEED, progress=False)
-    assert files(out) == original
+    stale = killed.with_name(".pose-01.ply.partial").relative_to(out).as_posix()
+    assert files(out) == {**original, stale: partial}  # the killed run's partial is never read
     assert all(p.stat().st_mtime_ns == stamp for p, stamp in stamps.items() if p != killed)
     foreign = out / "subject-0000/pose-01.ply"
     foreign.write_bytes(original["subject-0001/pose-01.ply"])

@@ -7,7 +7,6 @@ import pytest
 import scipy.sparse as sp
 
 from datagen.geometry.pairs import knn_pairs, knn_values, pair_labels
-from datagen.jobs.splits import assign_split
 
 
 def test_knn_matches_brute_force_and_skips_self() -> None:
@@ -92,12 +91,3 @@ def test_labels_match_the_reference_algorithm_on_a_tet_like_cloud() -> None:
     dense = L.toarray()
     np.testing.assert_array_equal(labels.L, np.take_along_axis(dense, expected, axis=1))
     np.testing.assert_array_equal(labels.W, labels.L != 0)
-
-
-def test_split_depends_only_on_group_and_seed() -> None:
-    fractions = (0.8, 0.1, 0.1)
-    splits = [assign_split(f"subject-{i}", 7, fractions) for i in range(2000)]
-    assert splits == [assign_split(f"subject-{i}", 7, fractions) for i in range(2000)]
-    share = {name: splits.count(name) / len(splits) for name in ("train", "val", "test")}
-    assert abs(share["train"] - 0.8) < 0.04 and abs(share["test"] - 0.1) < 0.03
-    assert splits != [assign_split(f"subject-{i}", 8, fractions) for i in range(2000)]

@@ -12,7 +12,6 @@ from datagen.render.backends.base import RenderMesh, RenderSettings, make_backen
 from datagen.render.cameras import (
     Camera,
     CameraRanges,
-    bounding_sphere,
     look_at,
     orthographic_K,
     perspective_K,
@@ -24,6 +23,7 @@ from datagen.render.cameras import (
 )
 from datagen.render.lights import SH_CONSTANTS, Environment, LightRanges, sample_lights
 from datagen.render.materials import SurfaceMaterial
+from schemas.conventions import unit_sphere
 
 BACKENDS = ("pyrender", "mitsuba")
 PROJECTIONS = ("perspective", "orthographic")
@@ -73,7 +73,7 @@ def shape() -> trimesh.Trimesh:
 def renders(request: pytest.FixtureRequest, shape: trimesh.Trimesh) -> list:
     """Three random views of the lopsided solid, one back end, one projection."""
     name, projection = request.param
-    center, radius = bounding_sphere(shape.vertices)
+    center, radius = unit_sphere(shape.vertices)
     rng = np.random.default_rng(7)
     cameras = sample_cameras(rng, center, radius, 3, SIZE, SIZE,
                              CameraRanges(projection=projection, elevation_deg=(-60.0, 60.0)))
@@ -149,7 +149,7 @@ def test_stored_depth_matches_visible_vertices(renders: list, shape: trimesh.Tri
 
 def test_lifted_depth_lies_on_the_surface_with_its_normal(renders: list,
                                                           shape: trimesh.Trimesh) -> None:
-    _, radius = bounding_sphere(shape.vertices)
+    _, radius = unit_sphere(shape.vertices)
     normals = smooth_normals(shape)
     rng = np.random.default_rng(0)
     for camera, image in renders:

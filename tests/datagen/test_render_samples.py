@@ -13,9 +13,9 @@ from PIL import Image
 from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import load_mesh
 from datagen.render.backends.base import smooth_normals
-from datagen.render.cameras import bounding_sphere
 from datagen.render.materials import AlbedoRanges, mesh_material, own_material, random_albedo
 from datagen.render.samples import NEAR_SURFACE, UNIFORM, SampleRanges, recon_samples
+from schemas.conventions import unit_sphere
 from tests.fixtures.meshes import capsule_union
 
 RANGES = SampleRanges(query_points=6000, surface_points=3000)
@@ -39,7 +39,7 @@ def split_sphere(path: Path) -> Path:
 
 def samples_of(mesh: trimesh.Trimesh, seed: int = 0, ranges: SampleRanges = RANGES):
     material = mesh_material(mesh, np.random.default_rng(seed), AlbedoRanges())
-    _, radius = bounding_sphere(mesh.vertices)
+    _, radius = unit_sphere(mesh.vertices)
     return recon_samples(mesh, smooth_normals(mesh), material, radius,
                          np.random.default_rng(seed), ranges)
 
@@ -59,7 +59,7 @@ def test_occupancy_agrees_with_trimesh_containment() -> None:
 def test_query_points_mix_surface_offsets_and_the_padded_box() -> None:
     mesh = capsule_union()
     samples = samples_of(mesh)
-    _, radius = bounding_sphere(mesh.vertices)
+    _, radius = unit_sphere(mesh.vertices)
     kinds = samples.kind
     assert (kinds == UNIFORM).mean() == pytest.approx(RANGES.uniform_fraction, abs=1e-3)
     low, high = mesh.bounds

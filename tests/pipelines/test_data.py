@@ -12,7 +12,8 @@ import scipy.sparse as sp
 from torch.utils.data import DataLoader
 
 import schemas
-from pipelines.data.stream import SupervisionStream, buffer_shuffle, find_shards, label_scales
+from pipelines.data.index import find_shards
+from pipelines.data.stream import SupervisionStream, buffer_shuffle
 
 
 def _all_rows(directory: Path) -> list[dict]:
@@ -59,16 +60,8 @@ def test_a_schema_version_mismatch_is_a_clear_error(supervision_dir, tmp_path):
     table = pq.read_table(source)
     metadata = {**table.schema.metadata, schemas.VERSION_KEY: b"999"}
     pq.write_table(table.replace_schema_metadata(metadata), tmp_path / "part-00000.parquet")
-    with pytest.raises(schemas.SchemaError, match="version 999"):
+    with pytest.raises(schemas.SchemaError, match="version 999.*rerun the same `datagen superv"):
         SupervisionStream(tmp_path, "train", batch_size=1)
-
-
-def test_label_scales_come_from_the_schema_metadata():
-    schema = schemas.load_schema("supervision")
-    assert label_scales(schema) == {"L_knn": "L_scale", "inv_mass": "inv_mass_scale"}
-    stripped = schema.with_metadata({**schema.metadata, schemas.METADATA_KEY: b"{}"})
-    with pytest.raises(schemas.SchemaError, match="normalizes L_knn"):
-        label_scales(stripped)
 
 
 def test_order_is_fixed_by_seed_and_epoch_and_shuffled_across_epochs(supervision_dir):

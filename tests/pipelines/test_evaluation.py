@@ -15,6 +15,7 @@ import trimesh
 from scipy import sparse
 
 from pipelines.cli import main as popout
+from pipelines.data.index import index_shards
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
     BASELINES,
@@ -23,7 +24,7 @@ from pipelines.evaluation.methods import (
     ground_truth_method,
 )
 from pipelines.evaluation.protocol import EvalConfig, correspondence_targets, evaluate
-from pipelines.evaluation.shapes import EvalShape, index_split, load_shape, read_surface
+from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
 from pipelines.training.cli import main as train
 from tests.conftest import run_datagen
@@ -89,7 +90,7 @@ def test_ground_truth_scores_zero_and_baseline_is_tabled(supervision_dir: Path,
     config = EvalConfig(handle_counts=(8, 16), deformations=2, seed=3)
     methods = {"ground_truth": ground_truth_method(), BASELINE: BASELINES[BASELINE](SETTINGS)}
     result = evaluate(supervision_dir, methods, config, progress=False)
-    test_rows = index_split(supervision_dir, "test")
+    test_rows = list(index_shards(supervision_dir, "test").refs)
     assert result.shapes == [r.mesh_id for r in test_rows]
     assert not result.failures
     truth = [r for r in result.records if r["method"] == "ground_truth"]
@@ -142,7 +143,7 @@ def test_failing_method_is_counted(supervision_dir: Path, tmp_path: Path) -> Non
 
 
 def test_correspondence_targets_follow_the_other_pose(pose_pair_dir: Path) -> None:
-    refs = index_split(pose_pair_dir, "test")
+    refs = list(index_shards(pose_pair_dir, "test").refs)
     assert [r.pose for r in refs] == ["pose-00", "pose-01"]
     rest = load_shape(refs[0])
     other = read_surface(refs[1])
@@ -218,7 +219,7 @@ def _deform_args(files: list[Path], checkpoint: Path, out: Path) -> list[str]:
 
 def test_popout_deform_end_to_end(supervision_dir: Path, checkpoint: Path,
                                   tmp_path: Path) -> None:
-    points = load_shape(index_split(supervision_dir, "test")[0]).points * 2.0 + 5.0
+    points = load_shape(list(index_shards(supervision_dir, "test").refs)[0]).points * 2.0 + 5.0
     handles = [0, 40, 80, 120]
     moved = points[handles] + np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 0], [0.1, 0.1, 0.1]])
     files = _write_inputs(tmp_path, points, handles, moved)

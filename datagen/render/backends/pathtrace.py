@@ -30,9 +30,10 @@ from datagen.render.backends.base import (
     face_camera,
     single_threaded_blas,
 )
-from datagen.render.cameras import Camera, bounding_sphere
+from datagen.render.cameras import Camera
 from datagen.render.lights import LIGHT_KINDS, MAX_LIGHTS, Environment, Light
 from datagen.render.materials import linear_to_srgb, srgb_to_linear
+from schemas.conventions import unit_sphere
 
 MIN_LLVM_MAJOR = 19
 # Our camera axes (x right, y down, z forward) to Mitsuba's (x left, y up, z forward).
@@ -171,7 +172,7 @@ class PathTraceBackend:
     def load(self, mesh: RenderMesh) -> None:
         """Take a mesh; it is rendered in its unit frame (centre 0, bounding radius 1), so every
         scene has the same bounds and clip planes, which Mitsuba bakes into its kernels."""
-        self.center, self.radius = bounding_sphere(mesh.vertices)
+        self.center, self.radius = unit_sphere(mesh.vertices)
         self.mesh = replace(mesh, vertices=(mesh.vertices - self.center) / self.radius)
         self.scene = None
 
