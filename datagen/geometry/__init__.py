@@ -1,0 +1,49 @@
+"""The producer's one public API: what `pipelines` may use of `datagen`.
+
+Mesh loading and checks, the normalized frame, fTetWild in an isolated child process with a
+timeout and a content-hash cache, libigl's volume operators and their checks, and KNN pairs with
+their labels. Everything else in `datagen` (jobs, stages, renderers) is internal to the producer.
+"""
+
+from datagen.geometry.cpus import usable_cpus
+from datagen.geometry.errors import InputError
+from datagen.geometry.meshes import (
+    MESH_EXTENSIONS,
+    check_surface,
+    is_watertight,
+    load_mesh,
+    normalize,
+)
+from datagen.geometry.operators import (
+    Operators,
+    check_operators,
+    negative_fraction,
+    tet_operators,
+    volume_operators,
+)
+from datagen.geometry.pairs import PairLabels, knn_pairs, knn_values, pair_labels
+from datagen.geometry.tetwild import PRESETS, TetMesh, TetParams, signed_volumes, tetrahedralize
+
+__all__ = [
+    "MESH_EXTENSIONS",
+    "PRESETS",
+    "InputError",
+    "Operators",
+    "PairLabels",
+    "TetMesh",
+    "TetParams",
+    "check_operators",
+    "check_surface",
+    "is_watertight",
+    "knn_pairs",
+    "knn_values",
+    "load_mesh",
+    "negative_fraction",
+    "normalize",
+    "pair_labels",
+    "signed_volumes",
+    "tet_operators",
+    "tetrahedralize",
+    "usable_cpus",
+    "volume_operators",
+]

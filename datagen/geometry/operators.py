@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import igl
 import numpy as np
 import scipy.sparse as sp
 
 from datagen.geometry.errors import InputError
-from datagen.geometry.tetwild import signed_volumes
+from datagen.geometry.tetwild import TetMesh, TetParams, signed_volumes, tetrahedralize
 
 
 @dataclass(frozen=True)
@@ -29,6 +30,14 @@ def volume_operators(vertices: np.ndarray, tets: np.ndarray) -> Operators:
         igl.massmatrix(vertices, tets, igl.MASSMATRIX_TYPE_BARYCENTRIC).diagonal(), np.float64
     )
     return Operators(L, mass)
+
+
+def tet_operators(vertices: np.ndarray, faces: np.ndarray, params: TetParams, cache_dir: Path,
+                  timeout: float = 600.0, threads: int = 0) -> tuple[TetMesh, Operators]:
+    """Tetrahedralize a surface (see `tetrahedralize`) and compute its volume operators: the
+    one path from a surface to ground-truth L and masses, for supervision and baselines alike."""
+    tet = tetrahedralize(vertices, faces, params, cache_dir, timeout=timeout, threads=threads)
+    return tet, volume_operators(tet.vertices, tet.tets)
 
 
 def check_operators(ops: Operators, vertices: np.ndarray, tets: np.ndarray) -> None:

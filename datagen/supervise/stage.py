@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 
 from datagen.geometry.meshes import is_watertight, load_mesh, normalize
-from datagen.geometry.operators import check_operators, negative_fraction, volume_operators
+from datagen.geometry.operators import check_operators, negative_fraction, tet_operators
 from datagen.geometry.pairs import pair_labels
-from datagen.geometry.tetwild import PRESETS, TetParams, signed_volumes, tetrahedralize
+from datagen.geometry.tetwild import PRESETS, TetParams, signed_volumes
 from datagen.jobs.runner import InputItem, Stage
 from datagen.jobs.splits import group_key
 from schemas.conventions import assign_split, upper_triangle
@@ -46,16 +46,14 @@ def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
     """Load, normalize, tetrahedralize, build L and M, label KNN pairs: one supervision row."""
     surface = load_mesh(item.path)
     normalized, center, scale = normalize(surface)
-    tet_params = TetParams(**params["tet"])
-    tet = tetrahedralize(
+    tet, ops = tet_operators(
         np.asarray(normalized.vertices),
         np.asarray(normalized.faces),
-        tet_params,
+        TetParams(**params["tet"]),
         Path(params["cache_dir"]),
         timeout=params["timeout"],
         threads=params["threads"],
     )
-    ops = volume_operators(tet.vertices, tet.tets)
     check_operators(ops, tet.vertices, tet.tets)
     labels = pair_labels(tet.vertices, ops.L, params["k"])
     rows, cols, vals = upper_triangle(ops.L)

@@ -19,13 +19,9 @@ import torch
 from scipy import sparse
 
 from pipelines.deform.bbw import bbw_weights
-from pipelines.evaluation.baselines.reconstruction import (
-    RECONSTRUCTIONS,
-    knn_graph_laplacian,
-    nmlap,
-    pcd_laplace,
-    reconstruct_tets,
-)
+from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
+from pipelines.evaluation.baselines.reconstruction import reconstruct_tets
+from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
 from pipelines.evaluation.shapes import EvalShape
 from pipelines.inference.assemble import assemble_laplacian, energy_matrix
 from pipelines.inference.predict import load_model, predict_pairs
@@ -110,7 +106,7 @@ def laplacian_method(operator: PointLaplacian,
 @dataclass(frozen=True)
 class ReconstructionMethod:
     """Surface reconstruction -> fTetWild -> tet operators -> BBW, weights carried back to the
-    points (`pipelines.baselines.reconstruct_tets`).
+    points (`baselines.reconstruction.reconstruct_tets`).
 
     The reconstruction reads the shape's input surface vertices as an unoriented surface sample
     (normals are estimated, as for a scanned point cloud): the evaluated points fill the volume,

@@ -8,18 +8,17 @@ import numpy as np
 import pytest
 import trimesh
 
+from pipelines.deform.bbw import BBWConvergenceError
 from pipelines.deform.handles import farthest_point_handles
+from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import (
-    RECONSTRUCTIONS,
-    BaselineFailure,
     handle_vertices,
-    knn_graph_laplacian,
-    laplacian_weights,
-    nmlap,
-    pcd_laplace,
     reconstruct_tets,
     tet_interpolation,
 )
+from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
+from pipelines.evaluation.methods import BASELINES, SolverSettings
+from pipelines.evaluation.shapes import EvalShape
 from tests.fixtures.tetmesh import capsule_tets
 
 HANDLES = 6
@@ -46,14 +45,6 @@ def handles(points: np.ndarray) -> np.ndarray:
     return farthest_point_handles(points, HANDLES, seed=0)
 
 
-def assert_sane(weights: np.ndarray, handles: np.ndarray, own: float) -> None:
-    """Bounded, partition of unity, and at least `own` at each handle's own point."""
-    assert weights.shape[1] == HANDLES
-    assert weights.min() >= 0 and weights.max() <= 1
-    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-9)
-    assert weights[handles, np.arange(HANDLES)].min() >= own
-
-
 @pytest.mark.parametrize("name", sorted(LAPLACIANS))
 def test_point_cloud_laplacians_follow_igl_convention(name: str, points: np.ndarray) -> None:
     L, mass = LAPLACIANS[name](points)
@@ -63,23 +54,37 @@ def test_point_cloud_laplacians_follow_igl_convention(name: str, points: np.ndar
     assert np.all(L.diagonal() < 0) and np.all(mass > 0)
 
 
-@pytest.mark.parametrize("name", sorted(LAPLACIANS))
-def test_point_cloud_laplacian_weights(name: str, points: np.ndarray,
-                                       handles: np.ndarray) -> None:
-    L, mass = LAPLACIANS[name](points)
-    assert_sane(laplacian_weights(name, L, mass, handles), handles, own=1.0 - 1e-9)
+def points_only(points: np.ndarray) -> EvalShape:
+    """A shape that holds nothing but its points: a method that reads more fails on it."""
+    return EvalShape(ref=None, points=points, L=None, mass=None, surface=None)
+
+
+def assert_falls_along_height(points: np.ndarray, weights: np.ndarray) -> None:
+    """The first column (a handle at the bottom pole) falls from the bottom to the top."""
+    bottom = weights[np.argsort(points[:, 2]), 0]
+    rank_correlation = np.corrcoef(np.argsort(np.argsort(bottom)), np.arange(len(bottom)))[0, 1]
+    assert rank_correlation < -0.95
+    assert bottom[:20].mean() > 0.9 and bottom[-20:].mean() < 0.1
+
+
+def poles(points: np.ndarray) -> np.ndarray:
+    return np.array([points[:, 2].argmin(), points[:, 2].argmax()])
 
 
 @pytest.mark.parametrize("method", RECONSTRUCTIONS)
 def test_reconstruction_weights_on_a_volumetric_cloud(method: str, volume_points: np.ndarray,
                                                       points: np.ndarray) -> None:
-    handles = farthest_point_handles(volume_points, HANDLES, seed=0)
     tets = reconstruct_tets(volume_points, points, method)
-    weights = tets.weights(handles, tol=1e-6)
-    assert weights.shape == (len(volume_points), HANDLES)
-    assert weights.min() >= 0 and weights.max() <= 1
-    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-9)
-    assert weights[handles, np.arange(HANDLES)].min() >= 0.5
+    assert_falls_along_height(volume_points, tets.weights(poles(volume_points), tol=1e-6))
+
+
+@pytest.mark.parametrize("name", sorted(LAPLACIANS))
+def test_point_cloud_baselines_give_weights_that_fall_along_the_capsule(
+        name: str, points: np.ndarray) -> None:
+    # Two handles at the capsule's poles. A broken operator (wrong neighbours or masses) gives
+    # weights unrelated to height; the row sums and bounds alone hold by construction.
+    weights = BASELINES[name](SolverSettings()).prepare(points_only(points))(poles(points))
+    assert_falls_along_height(points, weights)
 
 
 def test_reconstruction_drops_components_without_handles(volume_points: np.ndarray,
@@ -108,12 +113,13 @@ def test_colliding_handles_get_distinct_vertices() -> None:
     np.testing.assert_array_equal(chosen, [0, 1, 2])
 
 
-def test_disconnected_operator_is_a_baseline_failure(points: np.ndarray,
-                                                     handles: np.ndarray) -> None:
+def test_disconnected_operator_fails_the_method(points: np.ndarray, handles: np.ndarray) -> None:
+    # A second cluster far away holds no handle: BBW has no solution there, and the evaluator's
+    # method must raise (the evaluator counts the failure) rather than return weights.
     far = np.vstack([points, points[:50] + 100.0])
-    L, mass = knn_graph_laplacian(far, k=5)
-    with pytest.raises(BaselineFailure, match="knn_graph"):
-        laplacian_weights("knn_graph", L, mass, handles)
+    solve = BASELINES["knn_graph"](SolverSettings()).prepare(points_only(far))
+    with pytest.raises((ValueError, BBWConvergenceError)):
+        solve(handles)
 
 
 def test_tet_interpolation_reproduces_linear_functions() -> None:

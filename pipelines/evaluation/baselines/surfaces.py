@@ -1,0 +1,116 @@
+"""Surface reconstruction from unoriented points: normals are estimated and oriented (Open3D),
+then "poisson" or "ball_pivoting" (Open3D), "apss" (MeshLab's algebraic point set surfaces) or
+"marching_cubes" (scikit-image, on an implicit fitted to the oriented points)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import open3d as o3d
+import pymeshlab
+from scipy.spatial import cKDTree
+from skimage.measure import marching_cubes
+
+from pipelines.evaluation.baselines import BaselineFailure, as_points
+
+RECONSTRUCTIONS = ("poisson", "ball_pivoting", "apss", "marching_cubes")
+# Neighbours used to estimate and orient normals.
+_NORMAL_NEIGHBOURS = 16
+# Grid cells along the longest side for the implicit marching-cubes surface.
+_GRID = 48
+# MeshLab's APSS grid resolution: its implicit is undefined at grid nodes with no point within
+# the filter radius, and at 48 cells it kept only a patch of a 13k-vertex body (at 200 all of
+# it, in about 1 s).
+_APSS_GRID = 200
+
+
+def reconstruct_surface(points: np.ndarray, method: str) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle surface (V, F) from points with estimated, consistently oriented normals.
+
+    - "poisson": Open3D screened Poisson (depth 7), cropped to the points' bounding box.
+    - "ball_pivoting": Open3D ball pivoting with radii 1.5, 3 and 6 mean neighbour spacings.
+    - "apss": MeshLab's algebraic point set surfaces, marched on a grid.
+    - "marching_cubes": scikit-image marching cubes of the signed distance to the nearest
+      oriented point, its sign (and, near the points, its value) from Hoppe et al. 1992's
+      tangent-plane distance n_j . (x - p_j).
+    """
+    if method not in RECONSTRUCTIONS:
+        raise ValueError(f"method must be one of {RECONSTRUCTIONS}, got {method!r}")
+    points = as_points(points)
+    normals = _oriented_normals(points)
+    build: dict[str, Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]] = {
+        "poisson": _poisson, "ball_pivoting": _ball_pivoting, "apss": _apss,
+        "marching_cubes": _implicit_marching_cubes,
+    }
+    V, F = build[method](points, normals)
+    if len(F) == 0:
+        raise BaselineFailure(method, "the reconstruction produced no triangles")
+    return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+
+
+def _oriented_normals(points: np.ndarray) -> np.ndarray:
+    """PCA normals, propagated to a consistent orientation, flipped to point mostly outward."""
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(_NORMAL_NEIGHBOURS))
+    cloud.orient_normals_consistent_tangent_plane(_NORMAL_NEIGHBOURS)
+    normals = np.asarray(cloud.normals)
+    outward = np.einsum("ij,ij->i", normals, points - points.mean(axis=0)).sum()
+    return normals if outward >= 0 else -normals
+
+
+def _open3d_cloud(points: np.ndarray, normals: np.ndarray) -> o3d.geometry.PointCloud:
+    """An Open3D point cloud with the given normals."""
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    cloud.normals = o3d.utility.Vector3dVector(normals)
+    return cloud
+
+
+def _open3d_arrays(mesh: o3d.geometry.TriangleMesh) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices and faces of an Open3D mesh."""
+    return np.asarray(mesh.vertices), np.asarray(mesh.triangles)
+
+
+def _poisson(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Screened Poisson surface, cropped to the (slightly enlarged) points' bounding box."""
+    cloud = _open3d_cloud(points, normals)
+    mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(cloud, depth=7)
+    box = cloud.get_axis_aligned_bounding_box()
+    return _open3d_arrays(mesh.crop(box.scale(1.05, box.get_center())))
+
+
+def _ball_pivoting(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ball-pivoting surface with radii from the mean neighbour spacing."""
+    spacing = float(cKDTree(points).query(points, 2)[0][:, 1].mean())
+    radii = o3d.utility.DoubleVector([1.5 * spacing, 3 * spacing, 6 * spacing])
+    mesh = o3d.geometry.TriangleMesh.create_from_point_cloud_ball_pivoting(
+        _open3d_cloud(points, normals), radii)
+    return _open3d_arrays(mesh)
+
+
+def _apss(points: np.ndarray, normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MeshLab's APSS implicit surface, extracted by its marching cubes."""
+    meshes = pymeshlab.MeshSet()
+    meshes.add_mesh(pymeshlab.Mesh(vertex_matrix=points, v_normals_matrix=normals))
+    meshes.generate_marching_cubes_apss(resolution=_APSS_GRID)
+    surface = meshes.current_mesh()
+    return surface.vertex_matrix(), surface.face_matrix()
+
+
+def _implicit_marching_cubes(points: np.ndarray,
+                             normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Marching cubes of the signed distance to the nearest oriented point."""
+    low, high = points.min(axis=0), points.max(axis=0)
+    pad = 0.1 * (high - low).max()
+    step = (high - low + 2 * pad).max() / _GRID
+    axes = [np.arange(low[d] - pad, high[d] + pad + step, step) for d in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    distance, nearest = cKDTree(points).query(grid)
+    plane = np.einsum("ij,ij->i", normals[nearest], grid - points[nearest])
+    field = np.where(distance < 2 * step, plane, np.sign(plane) * distance)
+    shape = tuple(len(a) for a in axes)
+    try:
+        V, F, _, _ = marching_cubes(field.reshape(shape), level=0.0, spacing=(step,) * 3)
+    except (ValueError, RuntimeError) as err:
+        raise BaselineFailure("marching_cubes", f"no zero level set: {err}") from err
+    return V + np.array([a[0] for a in axes]), F
