@@ -15,7 +15,7 @@ from datagen.render.stage import add_render_parsers
 
 
 def _characters(args: argparse.Namespace) -> int:
-    from datagen.characters.stage import write_characters
+    from datagen.characters.writer import write_characters
 
     metadata = write_characters(args.out, args.subjects, args.poses, args.seed,
                                 topology=args.topology, progress=not args.quiet)

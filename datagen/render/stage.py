@@ -220,7 +220,7 @@ def _samples_row(identity: dict[str, Any], params_hash: str, samples: ReconSampl
 def _garments(topology: str) -> np.ndarray:
     """Per-vertex body region of an anny topology with sides merged (arm, leg, torso, other):
     one random colour each reads as skin, sleeves, shirt and trousers."""
-    from datagen.characters.stage import part_labels
+    from datagen.characters.model import part_labels
 
     return np.array([name.split(".")[0] for name in part_labels(topology)])
 
@@ -230,7 +230,7 @@ def body_parts(item: InputItem, mesh: trimesh.Trimesh) -> np.ndarray | None:
     topology = item.extra.get("topology")
     if not topology:
         return None
-    from datagen.characters.stage import SUPPORTED_TOPOLOGIES
+    from datagen.characters.model import SUPPORTED_TOPOLOGIES
 
     if topology not in SUPPORTED_TOPOLOGIES:
         return None

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.characters.stage import write_characters
+from datagen.characters.writer import write_characters
 from datagen.geometry.meshes import load_mesh
 from datagen.jobs.runner import InputItem, hash_file, write_shard
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend

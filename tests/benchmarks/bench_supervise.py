@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[2]
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
-from datagen.characters.stage import write_characters  # noqa: E402
+from datagen.characters.writer import write_characters  # noqa: E402
 from datagen.geometry.meshes import load_mesh, normalize  # noqa: E402
 from datagen.geometry.operators import check_operators, volume_operators  # noqa: E402
 from datagen.geometry.pairs import pair_labels  # noqa: E402

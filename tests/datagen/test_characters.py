@@ -12,6 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 import trimesh
+from scipy.spatial.distance import cdist
 from scipy.spatial.transform import Rotation
 
 import schemas
@@ -20,15 +21,10 @@ REPO = Path(__file__).resolve().parents[2]
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
-from datagen.characters.stage import (  # noqa: E402  (the cache folders must be set first)
-    PHENOTYPE_RANGES,
-    REST_GAP,
-    TOUCH_DISTANCE,
-    load_model,
-    part_labels,
-    pose_contacts,
-    write_characters,
-)
+# The cache folders must be set before anny is imported.
+from datagen.characters.contacts import REST_GAP, TOUCH_DISTANCE  # noqa: E402
+from datagen.characters.model import PHENOTYPE_RANGES, load_model, part_labels  # noqa: E402
+from datagen.characters.writer import write_characters  # noqa: E402
 
 SUBJECTS, POSES, SEED = 2, 2, 0
 
@@ -47,6 +43,23 @@ def metadata(out: Path) -> list[dict]:
 
 def vertices(path: Path) -> np.ndarray:
     return np.asarray(trimesh.load(path, process=False).vertices)
+
+
+def reference_gaps(rest: np.ndarray, posed: np.ndarray, labels: np.ndarray) -> dict[str, float]:
+    """The gap columns by brute force over all vertex pairs, as the Contacts section defines
+    them: over the first part's vertices at least REST_GAP from the second part at rest, the
+    smallest posed distance to the second part."""
+
+    def gap(first: str, second: str) -> float:
+        a, b = labels == first, labels == second
+        far = cdist(rest[a], rest[b]).min(axis=1) >= REST_GAP
+        return float(cdist(posed[a][far], posed[b]).min())
+
+    return {
+        "gap_arm_l_torso": gap("arm.L", "torso"),
+        "gap_arm_r_torso": gap("arm.R", "torso"),
+        "gap_legs": min(gap("leg.L", "leg.R"), gap("leg.R", "leg.L")),
+    }
 
 
 def files(out: Path) -> dict[str, bytes]:
@@ -161,7 +174,7 @@ def test_contact_families_touch_and_legs_cross(tmp_path: Path) -> None:
     for row in rows:
         rest = vertices(tmp_path / row["subject"] / "pose-00.ply")
         posed = vertices(tmp_path / row["file"])
-        gaps = pose_contacts(rest, posed)
+        gaps = reference_gaps(rest, posed, labels)
         for column, gap in gaps.items():
             assert gap == pytest.approx(row[column], abs=1e-5)
         angles = json.loads(row["pose_angles"])

@@ -206,7 +206,7 @@ def test_preview_draws_every_panel(pyrender_data: Path, tmp_path: Path) -> None:
 
 
 def test_characters_get_one_colour_per_body_region(tmp_path: Path) -> None:
-    from datagen.characters.stage import write_characters
+    from datagen.characters.writer import write_characters
 
     write_characters(tmp_path / "people", 1, 1, seed=0, progress=False)
     data = tmp_path / "data"
