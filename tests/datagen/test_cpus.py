@@ -3,26 +3,40 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 
 import pytest
 
 from datagen.geometry.cpus import usable_cpus
 
+REPORT = (
+    "import os\n"
+    "from datagen.geometry.cpus import usable_cpus\n"
+    "print(usable_cpus(), os.cpu_count())\n"
+)
+
+
+def child_counts(cpus: set[int]) -> tuple[int, int]:
+    """(usable_cpus, os.cpu_count) in a child Python started under the affinity mask `cpus`,
+    as `taskset` or a container's cpuset would start it."""
+    done = subprocess.run(
+        [sys.executable, "-c", REPORT], capture_output=True, text=True, check=True,
+        preexec_fn=lambda: os.sched_setaffinity(0, cpus),
+    )
+    usable, machine = done.stdout.split()
+    return int(usable), int(machine)
+
 
 @pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity on this OS")
-def test_follows_a_restricted_affinity_mask() -> None:
-    allowed = os.sched_getaffinity(0)
-    assert usable_cpus() == len(allowed)
-    try:
-        os.sched_setaffinity(0, {min(allowed)})
-        assert usable_cpus() == 1
-    finally:
-        os.sched_setaffinity(0, allowed)
+def test_a_process_started_on_fewer_cpus_reports_its_mask() -> None:
+    allowed = sorted(os.sched_getaffinity(0))
+    for size in {1, len(allowed)}:
+        usable, machine = child_counts(set(allowed[:size]))
+        assert usable == size
+        assert machine >= len(allowed)
 
 
-def test_falls_back_to_the_core_count(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.delattr(os, "sched_getaffinity", raising=False)
-    monkeypatch.setattr(os, "cpu_count", lambda: 3)
-    assert usable_cpus() == 3
-    monkeypatch.setattr(os, "cpu_count", lambda: None)
-    assert usable_cpus() == 1
+@pytest.mark.skipif(hasattr(os, "sched_getaffinity"), reason="the OS has affinity masks")
+def test_without_affinity_it_reports_the_core_count() -> None:
+    assert usable_cpus() == (os.cpu_count() or 1)
