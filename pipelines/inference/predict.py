@@ -13,8 +13,8 @@ import numpy as np
 import torch
 
 from datagen.geometry.pairs import knn_pairs
+from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
-from pipelines.training.loop import load_checkpoint
 
 
 def load_model(checkpoint: Path, device: torch.device | str = "cpu") -> tuple[LaplacianNet,

@@ -21,16 +21,11 @@ from typing import Any
 
 import torch
 
+from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.losses import LOSS_KINDS
 from pipelines.laplacian.network import PAIR_FEATURES, ModelConfig
-from pipelines.training.loop import (
-    OPTIMIZERS,
-    SCHEDULES,
-    RunOptions,
-    TrainConfig,
-    load_checkpoint,
-    train,
-)
+from pipelines.training.config import OPTIMIZERS, SCHEDULES, RunOptions, TrainConfig
+from pipelines.training.loop import train
 from pipelines.training.presets import PRESETS, preset
 
 

@@ -13,138 +13,28 @@ adds make GPU runs reproducible only up to rounding).
 from __future__ import annotations
 
 import contextlib
-import csv
-import json
 import math
-import os
 import signal
 import time
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
 
 import torch
-import torch.distributed as dist
 from torch import nn
-from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
-import schemas
 from pipelines.data.stream import Batch, SupervisionStream
+from pipelines.laplacian.checkpoints import check_same_config, load_checkpoint, save_checkpoint
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
-
-OPTIMIZERS = ("adam", "adamw", "sgd")
-SCHEDULES = ("poly", "cosine", "constant")
-CHECKPOINT_FORMAT = 1
-LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_L", "loss_W", "loss_M", "edge_acc", "lr",
-              "shapes_per_s", "elapsed_s")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything besides the architecture that changes what a run learns (stored in every
-    checkpoint; a resumed run must match it).
-
-    Attributes
-    ----------
-    epochs, batch_size
-        Passes over the train split; shapes per batch and rank.
-    optimizer, lr, weight_decay, momentum
-        One of OPTIMIZERS with its settings (momentum is SGD's).
-    schedule, poly_power
-        Learning-rate decay over all steps: one of SCHEDULES ("poly" is
-        lr * (1 - step / steps) ** poly_power).
-    loss, lambda_w, lambda_m
-        See `pipelines.losses.LossWeights`.
-    pair_sampling
-        "knn" (KPS) or "uniform" (the "no KPS" ablation).
-    pair_rows
-        Points per shape whose pairs enter each step's loss (None: all points).
-    shuffle_buffer
-        Rows in the streaming shuffle buffer.
-    grad_clip
-        Maximum gradient norm (0: no clipping).
-    seed
-        Seeds initialization, dropout and the data order.
-    """
-
-    epochs: int = 100
-    batch_size: int = 8
-    optimizer: str = "adam"
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    momentum: float = 0.9
-    schedule: str = "poly"
-    poly_power: float = 0.9
-    loss: str = "l1"
-    lambda_w: float = 100.0
-    lambda_m: float = 1.0
-    pair_sampling: str = "knn"
-    pair_rows: int | None = None
-    shuffle_buffer: int = 32
-    grad_clip: float = 0.0
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"optimizer must be one of {OPTIMIZERS}, got {self.optimizer!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if self.epochs < 1 or self.batch_size < 1:
-            raise ValueError("epochs and batch_size must be at least 1")
-
-    def to_json(self) -> str:
-        """The config as a JSON string (what checkpoints store)."""
-        return json.dumps(asdict(self), sort_keys=True)
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> TrainConfig:
-        """Rebuild from a dict of field values."""
-        unknown = set(values) - {f.name for f in fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown train config fields: {sorted(unknown)}")
-        return cls(**values)
-
-
-@dataclass(frozen=True)
-class RunOptions:
-    """How a run executes, none of which changes what it learns.
-
-    Attributes
-    ----------
-    device
-        "cpu" or "cuda" (under torchrun each rank takes GPU LOCAL_RANK).
-    workers
-        DataLoader worker processes per rank.
-    plan_in_workers
-        With workers, compute the encoder's sampling plan (FPS, kNN) in them.
-    resume
-        Continue from `last.pt` of the run directory.
-    max_steps
-        Stop (saving `last.pt`) once this many steps are done in total.
-    checkpoint_every, log_every
-        Steps between `last.pt` writes (0: only at epoch ends) and between CSV train rows.
-    progress
-        Show a progress bar.
-    deterministic
-        Use PyTorch's deterministic kernels (some CPU scatter-adds race across threads
-        otherwise); ops that have none only warn.
-    """
-
-    device: str = "cpu"
-    workers: int = 0
-    plan_in_workers: bool = True
-    resume: bool = False
-    max_steps: int | None = None
-    checkpoint_every: int = 0
-    log_every: int = 10
-    progress: bool = True
-    deterministic: bool = True
+from pipelines.training import distributed
+from pipelines.training.config import RunOptions, TrainConfig, build_optimizer, build_schedule
+from pipelines.training.logging import MetricsLog
 
 
 @dataclass
@@ -168,60 +58,11 @@ class TrainSummary:
     stopped_early: bool = False
 
 
-def build_optimizer(model: nn.Module, config: TrainConfig) -> torch.optim.Optimizer:
-    """The configured optimizer over all parameters."""
-    params = model.parameters()
-    if config.optimizer == "adam":
-        return torch.optim.Adam(params, lr=config.lr, weight_decay=config.weight_decay)
-    if config.optimizer == "adamw":
-        return torch.optim.AdamW(params, lr=config.lr, weight_decay=config.weight_decay)
-    return torch.optim.SGD(params, lr=config.lr, momentum=config.momentum,
-                           weight_decay=config.weight_decay)
-
-
-def build_schedule(optimizer: torch.optim.Optimizer, config: TrainConfig,
-                   total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
-    """Per-step learning-rate decay over the whole run."""
-    sched = torch.optim.lr_scheduler
-    if config.schedule == "poly":
-        return sched.PolynomialLR(optimizer, total_iters=total_steps, power=config.poly_power)
-    if config.schedule == "cosine":
-        return sched.CosineAnnealingLR(optimizer, T_max=total_steps)
-    return sched.ConstantLR(optimizer, factor=1.0, total_iters=0)
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Read a checkpoint with weights-only unpickling; a clear error for anything else."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no checkpoint at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for foreign or damaged files
-        raise ValueError(f"{path} is not a readable Laplacian-network checkpoint: {exc}") from exc
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a Laplacian-network checkpoint (format "
-                         f"{CHECKPOINT_FORMAT})")
-    return state
-
-
-def check_same_config(saved_json: str, current: ModelConfig | TrainConfig, what: str,
-                      path: Path) -> None:
-    """Raise ValueError naming the fields where a checkpoint's config differs from `current`."""
-    saved, now = json.loads(saved_json), json.loads(current.to_json())
-    differ = sorted(k for k in saved.keys() | now.keys() if saved.get(k) != now.get(k))
-    if differ:
-        detail = ", ".join(f"{k}: {saved.get(k)} in the checkpoint vs {now.get(k)}" for k in differ)
-        raise ValueError(f"{path} comes from another {what} config ({detail}); resume with the "
-                         f"same settings or train into a new --out")
-
-
 def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Optimizer,
                      schedule: torch.optim.lr_scheduler.LRScheduler, progress: Progress,
                      train_config: TrainConfig, rng_states: list[dict[str, Any]]) -> None:
-    """Write a checkpoint atomically (temporary name, then rename)."""
-    state = {
-        "format": CHECKPOINT_FORMAT,
+    """Write the run's whole state (see `pipelines.laplacian.checkpoints`)."""
+    save_checkpoint(path, {
         "model_config": model.config.to_json(),
         "train_config": train_config.to_json(),
         "model": model.state_dict(),
@@ -229,9 +70,7 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
         "schedule": schedule.state_dict(),
         "progress": asdict(progress),
         "rng": rng_states,
-    }
-    with schemas.atomic_path(path) as partial:
-        torch.save(state, partial)
+    })
 
 
 def _rng_state() -> dict[str, Any]:
@@ -245,56 +84,6 @@ def _set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
-
-
-def _gather(value: Any, world_size: int) -> list[Any]:
-    """`value` from every rank (just [value] without torch.distributed)."""
-    if world_size == 1:
-        return [value]
-    out: list[Any] = [None] * world_size
-    dist.all_gather_object(out, value)
-    return out
-
-
-class MetricsLog:
-    """Rows of `metrics.csv` (and TensorBoard scalars where it is installed), rank 0 only.
-
-    On resume, rows logged after the checkpoint's step are dropped so that the file reads as
-    one uninterrupted run.
-    """
-
-    def __init__(self, out: Path, resume_step: int | None, enabled: bool) -> None:
-        self.enabled = enabled
-        self.path = out / "metrics.csv"
-        self.tensorboard = None
-        if not enabled:
-            return
-        kept: list[dict[str, str]] = []
-        if resume_step is not None and self.path.exists():
-            with open(self.path, newline="") as handle:
-                kept = [r for r in csv.DictReader(handle) if int(r["step"]) <= resume_step]
-        with open(self.path, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, LOG_FIELDS)
-            writer.writeheader()
-            writer.writerows(kept)
-        with contextlib.suppress(ImportError):
-            from torch.utils.tensorboard import SummaryWriter
-
-            self.tensorboard = SummaryWriter(str(out / "tensorboard"))
-
-    def write(self, row: dict[str, Any]) -> None:
-        if not self.enabled:
-            return
-        with open(self.path, "a", newline="") as handle:
-            csv.DictWriter(handle, LOG_FIELDS).writerow({k: row.get(k, "") for k in LOG_FIELDS})
-        if self.tensorboard is not None:
-            for key, value in row.items():
-                if isinstance(value, float) and key not in ("epoch", "step"):
-                    self.tensorboard.add_scalar(f"{row['phase']}/{key}", value, row["step"])
-
-    def close(self) -> None:
-        if self.tensorboard is not None:
-            self.tensorboard.close()
 
 
 @contextlib.contextmanager
@@ -327,22 +116,6 @@ def _stop_on_signals() -> Iterator[dict[str, bool]]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _distributed(device: str) -> tuple[int, int, torch.device]:
-    """Rank, world size and this rank's device, starting torch.distributed under torchrun."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("--device cuda but CUDA is not available here; use --device cpu")
-    if device not in ("cpu", "cuda"):
-        raise ValueError(f"device must be cpu or cuda, got {device!r}")
-    if world > 1 and not dist.is_initialized():
-        dist.init_process_group("nccl" if device == "cuda" else "gloo")
-    if device == "cuda":
-        torch.cuda.set_device(local)
-        return rank, world, torch.device("cuda", local)
-    return rank, world, torch.device("cpu")
 
 
 def _mean_terms(sums: dict[str, float], count: float) -> dict[str, float]:
@@ -380,7 +153,7 @@ def evaluate(model: LaplacianNet, loader: DataLoader, weights: LossWeights,
     if world_size > 1:
         packed = torch.tensor([sums[k] for k in keys] + [shapes], dtype=torch.float64,
                               device=device)
-        dist.all_reduce(packed)
+        distributed.sum_over_ranks(packed, world_size)
         sums, shapes = dict(zip(keys, packed[:-1].tolist(), strict=True)), float(packed[-1])
     return _mean_terms(sums, shapes)
 
@@ -418,12 +191,14 @@ def train(
     out: Path,
     model_config: ModelConfig,
     config: TrainConfig,
-    options: RunOptions = RunOptions(),
+    options: RunOptions | None = None,
 ) -> TrainSummary:
     """Train (or resume training) a Laplacian network; see the module docstring for the run
-    directory's contents. Returns the final progress and metrics."""
+    directory's contents. Returns the final progress and metrics (`options`: RunOptions()
+    when None)."""
+    options = options or RunOptions()
     out = Path(out)
-    rank, world, device = _distributed(options.device)
+    rank, world, device = distributed.start(options.device)
     last, best = out / "last.pt", out / "best.pt"
     if last.exists() and not options.resume:
         raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
@@ -451,10 +226,7 @@ def train(
         schedule.load_state_dict(checkpoint["schedule"])
         progress = Progress(**checkpoint["progress"])
         _set_rng_state(checkpoint["rng"][rank])
-    network: nn.Module = model
-    if world > 1:
-        network = DistributedDataParallel(model, device_ids=[device.index] if device.index
-                                          is not None else None)
+    network = distributed.wrap(model, world, device)
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
     summary = TrainSummary(progress)
@@ -469,7 +241,7 @@ def train(
         return means
 
     def save(path: Path) -> None:
-        states = _gather(_rng_state(), world)
+        states = distributed.gather(_rng_state(), world)
         if rank == 0:
             _save_checkpoint(path, model, optimizer, schedule, progress, config, states)
 
@@ -502,7 +274,7 @@ def train(
                     save(last)
                     summary.stopped_early = True
                     log.close()
-                    _leave_group(world)
+                    distributed.leave(world)
                     return summary
             bar.close()
             if count:
@@ -524,28 +296,14 @@ def train(
             if improved:
                 save(best)
     log.close()
-    _leave_group(world)
+    distributed.leave(world)
     return summary
-
-
-def _leave_group(world: int) -> None:
-    """Wait for every rank, then close the process group, so no rank exits while another is
-    still talking to it (gloo aborts the survivor otherwise)."""
-    if world > 1 and dist.is_initialized():
-        dist.barrier()
-        dist.destroy_process_group()
 
 
 def _should_stop(flag: dict[str, bool], options: RunOptions, progress: Progress,
                  world: int) -> bool:
     """Stop requested by a signal on any rank, or the step budget reached."""
-    stop = flag["stop"]
-    if world > 1:
-        signal_flag = torch.tensor([float(stop)])
-        if dist.get_backend() == "nccl":
-            signal_flag = signal_flag.cuda()
-        dist.all_reduce(signal_flag)
-        stop = bool(signal_flag.item())
+    stop = distributed.any_rank(flag["stop"], world)
     return stop or (options.max_steps is not None and progress.global_step >= options.max_steps)
 
 

@@ -12,7 +12,7 @@
 from __future__ import annotations
 
 from pipelines.laplacian.network import ModelConfig
-from pipelines.training.loop import TrainConfig
+from pipelines.training.config import TrainConfig
 
 PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     "paper": (ModelConfig(), TrainConfig()),

@@ -20,9 +20,11 @@ import pytest
 import torch
 
 from pipelines.inference.predict import load_model, predict_pairs
+from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import ModelConfig
 from pipelines.training.cli import main
-from pipelines.training.loop import RunOptions, TrainConfig, load_checkpoint, train
+from pipelines.training.config import RunOptions, TrainConfig
+from pipelines.training.loop import train
 from pipelines.training.presets import preset
 
 REPO = Path(__file__).resolve().parents[2]

@@ -1,0 +1,54 @@
+"""The metrics of a run: rows of `metrics.csv` and, where TensorBoard is installed, scalars."""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+from pathlib import Path
+from typing import Any
+
+LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_L", "loss_W", "loss_M", "edge_acc", "lr",
+              "shapes_per_s", "elapsed_s")
+
+
+class MetricsLog:
+    """Rows of `metrics.csv` (and TensorBoard scalars where it is installed), rank 0 only.
+
+    On resume, rows logged after the checkpoint's step are dropped so that the file reads as
+    one uninterrupted run.
+    """
+
+    def __init__(self, out: Path, resume_step: int | None, enabled: bool) -> None:
+        self.enabled = enabled
+        self.path = out / "metrics.csv"
+        self.tensorboard = None
+        if not enabled:
+            return
+        kept: list[dict[str, str]] = []
+        if resume_step is not None and self.path.exists():
+            with open(self.path, newline="") as handle:
+                kept = [r for r in csv.DictReader(handle) if int(r["step"]) <= resume_step]
+        with open(self.path, "w", newline="") as handle:
+            writer = csv.DictWriter(handle, LOG_FIELDS)
+            writer.writeheader()
+            writer.writerows(kept)
+        with contextlib.suppress(ImportError):
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tensorboard = SummaryWriter(str(out / "tensorboard"))
+
+    def write(self, row: dict[str, Any]) -> None:
+        """Append one row (fields of LOG_FIELDS; missing ones stay empty)."""
+        if not self.enabled:
+            return
+        with open(self.path, "a", newline="") as handle:
+            csv.DictWriter(handle, LOG_FIELDS).writerow({k: row.get(k, "") for k in LOG_FIELDS})
+        if self.tensorboard is not None:
+            for key, value in row.items():
+                if isinstance(value, float) and key not in ("epoch", "step"):
+                    self.tensorboard.add_scalar(f"{row['phase']}/{key}", value, row["step"])
+
+    def close(self) -> None:
+        """Flush and close the TensorBoard writer, if any."""
+        if self.tensorboard is not None:
+            self.tensorboard.close()
