@@ -10,7 +10,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 import schemas
-from datagen.jobs.runner import committed_shards, read_failures
+from datagen.jobs.manifest import committed_shards
+from datagen.jobs.runner import read_failures
 from schemas.conventions import SPLITS
 
 STAT_COLUMNS = ("split", "n_points", "n_tets", "L_knn", "W_knn", "inv_mass", "negative_L_fraction")

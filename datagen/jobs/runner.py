@@ -1,9 +1,10 @@
 """The staged job runner: inputs -> work units -> one atomically committed shard per unit.
 
 A stage is a pure function from one input to rows; this module owns batching, parallelism,
-failure rows, atomic writes and resumption. A unit is keyed by its inputs' content hashes and
-the stage parameters, so a rerun skips committed units and a changed parameter makes new ones.
-Only the parent process writes the manifest, so workers never race on it.
+failure rows, atomic writes and resumption. A unit is keyed by its inputs' content hashes, the
+stage parameters and its output schema versions, so a rerun skips committed units and a changed
+parameter or schema version makes new ones. The manifest that records committed units is
+`datagen.jobs.manifest`.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ import fcntl
 import hashlib
 import json
 import multiprocessing as mp
-import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -20,7 +20,6 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -30,12 +29,11 @@ from tqdm import tqdm
 
 import schemas
 from datagen.geometry.errors import InputError
+from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
 
-MANIFEST = "manifest.json"
 FAILURES = "failures.parquet"
 UNIT_KEY = b"popout.unit"
 ROW_GROUP_BYTES = 32 * 1024 * 1024
-REPORTED_PACKAGES = ("numpy", "scipy", "pyarrow", "trimesh", "pytetwild", "libigl", "anny")
 
 
 @dataclass(frozen=True)
@@ -67,9 +65,18 @@ class Stage:
         the output (cache folder, threads, timeout), and the parameter hash."""
         return {**self.params, **self.runtime, "params_hash": self.params_hash}
 
+    def schema_versions(self) -> dict[str, int]:
+        """The schema version this code writes for each output kind."""
+        return {kind: schemas.schema_version(kind) for kind in self.outputs}
+
     @property
     def params_hash(self) -> str:
-        text = json.dumps({"stage": self.name, "params": self.params}, sort_keys=True)
+        """Hash of what fixes the output: the stage, its parameters and its output schema
+        versions, so a schema bump makes new units rather than keeping old-version shards."""
+        text = json.dumps(
+            {"stage": self.name, "params": self.params, "schemas": self.schema_versions()},
+            sort_keys=True,
+        )
         return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -146,7 +153,8 @@ def discover_inputs(
 
 
 def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
-    """Sorted inputs cut into batches; each unit keyed by its inputs and the parameters."""
+    """Sorted inputs cut into batches; each unit keyed by its inputs and the stage's
+    `params_hash`."""
     ordered = sorted(items, key=lambda item: item.source)
     units = []
     for index, start in enumerate(range(0, len(ordered), stage.batch_size)):
@@ -212,33 +220,6 @@ def write_shard(rows: list[dict[str, Any]], kind: str, path: Path, unit_key: str
             table, partial, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd"
         )
     return path.name
-
-
-def _read_manifest(out: Path) -> dict[str, Any]:
-    path = out / MANIFEST
-    if not path.exists():
-        return {}
-    return json.loads(path.read_text())
-
-
-def _write_json_atomic(path: Path, document: dict[str, Any]) -> None:
-    schemas.atomic_write_bytes(path, json.dumps(document, indent=1, sort_keys=True).encode())
-
-
-def _package_versions() -> dict[str, str]:
-    versions = {"python": sys.version.split()[0]}
-    for name in REPORTED_PACKAGES:
-        try:
-            versions[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            continue
-    return versions
-
-
-def _is_committed(record: dict[str, Any] | None, unit: Unit, stage: Stage, out: Path) -> bool:
-    if record is None or record["index"] != unit.index:
-        return False
-    return all((out / kind / name).exists() for kind, name in record["shards"].items())
 
 
 def _remove_stale_shards(stage: Stage, out: Path, units: dict[str, dict[str, Any]]) -> int:
@@ -357,34 +338,25 @@ def _run_locked(
 ) -> RunSummary:
     start = time.perf_counter()
     units = plan_units(stage, items)
-    previous = _read_manifest(out).get("units", {})
+    previous = read_manifest(out).get("units", {})
     committed: dict[str, dict[str, Any]] = {}
     pending = []
     for unit in units:
         record = previous.get(unit.key)
-        if _is_committed(record, unit, stage, out) and not (retry_failed and record["failures"]):
+        if is_committed(record, unit.index, out) and not (retry_failed and record["failures"]):
             committed[unit.key] = record
         else:
             pending.append(unit)
     _remove_stale_shards(stage, out, committed)
-    manifest = {
-        "stage": stage.name,
-        "inputs_root": inputs_root,
-        "params": stage.params,
-        "params_hash": stage.params_hash,
-        "schemas": {kind: schemas.schema_version(kind) for kind in stage.outputs},
-        "packages": _package_versions(),
-        "inputs": [{"source": i.source, "sha256": i.sha256} for i in items],
-        "units": committed,
-    }
-    _write_json_atomic(out / MANIFEST, manifest)
+    manifest = new_manifest(stage, items, inputs_root, committed)
+    write_manifest(out, manifest)
     summary = RunSummary(units=len(units), skipped=len(units) - len(pending))
     total = sum(len(unit.items) for unit in pending)
     with tqdm(total=total, desc=stage.name, unit="input", disable=not progress,
               dynamic_ncols=True) as bar:
         for record in _iterate_units(pending, stage, out, workers, bar):
             committed[record["key"]] = record
-            _write_json_atomic(out / MANIFEST, manifest)
+            write_manifest(out, manifest)
             summary.computed += 1
             for failure in record["failures"]:
                 bar.write(f"FAILED {failure['source']} [{failure['step']}] "
@@ -398,13 +370,6 @@ def _run_locked(
     summary.failures = failures
     summary.seconds = time.perf_counter() - start
     return summary
-
-
-def committed_shards(out: Path, kind: str) -> list[Path]:
-    """The shards of `kind` that the manifest lists as committed, in unit order."""
-    units = _read_manifest(out).get("units", {})
-    records = sorted(units.values(), key=lambda r: r["index"])
-    return [out / kind / r["shards"][kind] for r in records if kind in r["shards"]]
 
 
 def read_failures(out: Path) -> pa.Table:

@@ -12,7 +12,7 @@ import pyarrow.compute as pc
 from PIL import Image, ImageDraw
 
 import schemas
-from datagen.jobs.runner import committed_shards
+from datagen.jobs.manifest import committed_shards
 
 PANELS = ("rgb", "mask", "depth", "normals")
 COLUMNS = ("mesh_id", "view", "renderer", "projection", "width", "height", "image_png",

@@ -16,7 +16,7 @@ from PIL import Image
 from scipy.ndimage import map_coordinates
 
 import schemas
-from datagen.jobs.runner import committed_shards
+from datagen.jobs.manifest import committed_shards
 from datagen.render.cameras import Camera, project
 from datagen.render.stage import add_render_parsers, decode_normals
 from tests.datagen.test_render_samples import split_sphere

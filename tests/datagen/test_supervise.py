@@ -19,7 +19,7 @@ import trimesh
 
 import schemas
 from datagen.geometry.tetwild import signed_volumes
-from datagen.jobs.runner import committed_shards
+from datagen.jobs.manifest import committed_shards
 from tests.conftest import REPO, run_datagen
 from tests.fixtures.meshes import write_bad_meshes, write_good_meshes
 
