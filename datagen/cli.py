@@ -81,7 +81,8 @@ def _print_summary(summary: RunSummary, out: Path, kind: str) -> None:
 
 
 def _inspect(args: argparse.Namespace) -> int:
-    from datagen.jobs.report import dataset_summary, draw_sample
+    from datagen.jobs.report import dataset_summary
+    from datagen.supervise.inspect import draw_sample
 
     print(dataset_summary(args.data, "supervision", details=True))
     if args.picture is not None:

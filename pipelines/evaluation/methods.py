@@ -22,7 +22,7 @@ from pipelines.deform.bbw import bbw_weights
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
-from pipelines.evaluation.shapes import EvalShape
+from pipelines.evaluation.shapes import EvalShape, read_labels
 from pipelines.inference.assemble import assemble_laplacian, energy_matrix
 from pipelines.inference.predict import load_model, predict_pairs
 
@@ -82,6 +82,19 @@ def learned_energy(model: torch.nn.Module, points: np.ndarray, eps: float
     knn, L_pairs, inv_mass = predict_pairs(model, points)
     L = assemble_laplacian(len(points), knn, L_pairs)
     return energy_matrix(L, inv_mass, eps)
+
+
+def label_oracle_method(rule: str = "mutual",
+                        settings: SolverSettings = SolverSettings()) -> EnergyMethod:
+    """BBW on the A that the inference code assembles from the shape's stored labels at its
+    KNN pairs: a perfect network's score, the floor that the assembly rule sets."""
+
+    def energy(shape: EvalShape) -> sparse.csr_array:
+        labels = read_labels(shape.ref)
+        L = assemble_laplacian(len(shape.points), labels.knn, labels.L, rule)
+        return energy_matrix(L, labels.inv_mass, settings.eps)
+
+    return EnergyMethod(energy, settings)
 
 
 def learned_method(checkpoint: Path, device: str = "cpu",

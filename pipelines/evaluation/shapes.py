@@ -94,6 +94,25 @@ def load_shape(ref: RowRef) -> EvalShape:
     return EvalShape(ref, points, L, mass, _surface(table))
 
 
+@dataclass(frozen=True)
+class PairLabels:
+    """A row's stored network targets: KNN pairs [n, k], L at them [n, k], inverse masses [n]
+    (raw, as `datagen supervise` wrote them; BBW does not see their scales)."""
+
+    knn: np.ndarray
+    L: np.ndarray
+    inv_mass: np.ndarray
+
+
+def read_labels(ref: RowRef) -> PairLabels:
+    """The ground-truth labels of a row at its KNN pairs: what a perfect network predicts."""
+    table = _read_row(ref, ["k", "knn", "L_knn", "inv_mass"])
+    k = int(table.column("k")[0].as_py())
+    return PairLabels(_list_array(table, "knn").reshape(ref.n_points, k),
+                      _list_array(table, "L_knn").astype(np.float64).reshape(ref.n_points, k),
+                      _list_array(table, "inv_mass").astype(np.float64))
+
+
 def other_poses(ref: RowRef, refs: list[RowRef]) -> list[RowRef]:
     """Rows in correspondence with `ref`: same subject and topology, another sample."""
     if ref.subject is None or ref.topology is None:

@@ -22,7 +22,9 @@ from datagen.geometry.tetwild import signed_volumes
 from datagen.jobs.manifest import committed_shards
 from tests.conftest import REPO, run_datagen
 from tests.fixtures.meshes import write_bad_meshes, write_good_meshes
+from tests.fixtures.pictures import near_colour, pixels, saturated
 
+TAB_BLUE, TAB_RED = (31, 119, 180), (214, 39, 40)
 
 def rows(data: Path) -> list[dict]:
     tables = [schemas.read_shard(p, "supervision") for p in committed_shards(data, "supervision")]
@@ -201,7 +203,11 @@ def test_inspect_prints_summary_and_draws_a_picture(supervision_data: Path,
                                                     tmp_path: Path) -> None:
     done = run_datagen("inspect", str(supervision_data), "--picture", str(tmp_path / "s.png"))
     assert "samples: 5" in done.stdout and "edge label W=1" in done.stdout
-    assert (tmp_path / "s.png").stat().st_size > 10_000
+    image = pixels(tmp_path / "s.png")
+    # Left panel (its colour bar excluded): points coloured by mass, ~10k coloured pixels for
+    # the box; right: edges blue (L > 0, ~3k pixels) and red (L < 0, ~1k).
+    assert saturated(image[:, : int(0.37 * image.shape[1])]) > 2000
+    assert near_colour(image, TAB_BLUE) > 500 and near_colour(image, TAB_RED) > 100
 
 
 def test_process_pool_writes_the_same_shards_as_one_worker(

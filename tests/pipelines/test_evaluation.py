@@ -5,6 +5,7 @@ targets), and `popout deform` with a network trained for one step."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -22,12 +23,14 @@ from pipelines.evaluation.methods import (
     EnergyMethod,
     SolverSettings,
     ground_truth_method,
+    label_oracle_method,
 )
 from pipelines.evaluation.protocol import EvalConfig, correspondence_targets, evaluate
 from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
 from pipelines.training.cli import main as train
 from tests.conftest import run_datagen
+from tests.fixtures.pictures import pixels, saturated
 
 BASELINE = "nmlap"
 SETTINGS = SolverSettings()
@@ -85,20 +88,40 @@ def checkpoint(supervision_dir: Path, tmp_path_factory: pytest.TempPathFactory) 
     return run / "last.pt"
 
 
-def test_ground_truth_scores_zero_and_baseline_is_tabled(supervision_dir: Path,
-                                                         tmp_path: Path) -> None:
+# Largest Weight L1 (x100, 8 handles) of the stored labels assembled by the inference code,
+# measured on the five fixture shapes (fast fTetWild preset): mutual rule 0.20, union 0.19. The
+# bound leaves room for fTetWild's run-to-run variation; a broken convention (labels on the
+# wrong pairs, or a constant inverse mass) scores far above it.
+ORACLE_BOUND = 0.5
+
+
+@pytest.mark.parametrize("rule", ["mutual", "union"])
+def test_stored_labels_through_the_inference_code_reach_the_reference(
+        supervision_dir: Path, rule: str) -> None:
+    config = EvalConfig(handle_counts=(8,), deformations=1, seed=3)
+    methods = {"ground_truth": ground_truth_method(), "oracle": label_oracle_method(rule)}
+    scores = []
+    for split in ("train", "val", "test"):
+        result = evaluate(supervision_dir, methods, dataclasses.replace(config, split=split),
+                          progress=False)
+        assert not result.failures
+        scores += [r["weight_l1"] for r in result.records if r["method"] == "oracle"]
+    assert len(scores) == 5
+    assert max(scores) < ORACLE_BOUND
+
+
+def test_methods_are_tabled(supervision_dir: Path, tmp_path: Path) -> None:
     config = EvalConfig(handle_counts=(8, 16), deformations=2, seed=3)
-    methods = {"ground_truth": ground_truth_method(), BASELINE: BASELINES[BASELINE](SETTINGS)}
+    methods = {"oracle": label_oracle_method(), BASELINE: BASELINES[BASELINE](SETTINGS)}
     result = evaluate(supervision_dir, methods, config, progress=False)
     test_rows = list(index_shards(supervision_dir, "test").refs)
     assert result.shapes == [r.mesh_id for r in test_rows]
     assert not result.failures
-    truth = [r for r in result.records if r["method"] == "ground_truth"]
-    assert len(truth) == len(test_rows) * 2 * 2
-    assert all(r[m] == 0.0 for r in truth for m in ("weight_l1", "chamfer", "hausdorff"))
-    assert {r["target"] for r in truth} == {"random-0", "random-1"}
+    oracle = [r for r in result.records if r["method"] == "oracle"]
+    assert len(oracle) == len(test_rows) * 2 * 2
+    assert {r["target"] for r in oracle} == {"random-0", "random-1"}
     baseline = [r for r in result.records if r["method"] == BASELINE]
-    assert len(baseline) == len(truth)
+    assert len(baseline) == len(oracle)
     assert all(r["weight_l1"] > 0 and r["hausdorff"] >= r["chamfer"] > 0 for r in baseline)
 
     paths = write_tables(result, tmp_path)
@@ -107,12 +130,11 @@ def test_ground_truth_scores_zero_and_baseline_is_tabled(supervision_dir: Path,
     assert header.split(" | ")[1:4] == ["Weight L1 (x100) h=8", "Weight L1 (x100) h=16",
                                          "Chamfer h=8"]
     table_lines = lines[lines.index(header) + 2: lines.index(header) + 4]
-    assert [line.split(" | ")[0] for line in table_lines] == ["| ground_truth", f"| {BASELINE}"]
-    assert table_lines[0].split(" | ")[1] == "0"
+    assert [line.split(" | ")[0] for line in table_lines] == ["| oracle", f"| {BASELINE}"]
     assert "**Hausdorff**" in paths["report.md"].read_text()
     with paths["table.csv"].open() as handle:
         table = list(csv.DictReader(handle))
-    assert [row["method"] for row in table] == ["ground_truth", BASELINE]
+    assert [row["method"] for row in table] == ["oracle", BASELINE]
     assert {"weight_l1_8", "chamfer_16", "hausdorff_16", "failures_8", "seconds_16",
             "shapes_8"} <= set(table[0])
     with paths["per_shape.csv"].open() as handle:
@@ -170,7 +192,9 @@ def test_pose_targets_in_the_benchmark(pose_pair_dir: Path, tmp_path: Path) -> N
     assert targets == {("bar-0", "pose:pose-01"), ("bar-1", "pose:pose-00")}
     figures = write_figures(result, tmp_path)
     assert [p.name for p in figures] == ["bar-0_h8_weights.png", "bar-0_h8_deformed.png"]
-    assert all(p.stat().st_size > 10_000 for p in figures)
+    # The weights are drawn with a colour map (~7k coloured pixels), the deformed points in
+    # colour over grey rest points (~1.9k); an empty or failed plot has none.
+    assert saturated(pixels(figures[0])) > 1500 and saturated(pixels(figures[1])) > 400
 
 
 def test_popout_evaluate_end_to_end(supervision_dir: Path, checkpoint: Path,
