@@ -29,16 +29,23 @@ from __future__ import annotations
 
 import ctypes
 import os
-from dataclasses import dataclass
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 import numpy as np  # noqa: E402
 from OpenGL import GL  # noqa: E402
-from OpenGL.GL.shaders import compileProgram, compileShader  # noqa: E402
 
 from datagen.render.backends import raster_shaders as glsl  # noqa: E402
 from datagen.render.backends.base import RenderedView, RenderMesh, RenderSettings  # noqa: E402
+from datagen.render.backends.raster_targets import (  # noqa: E402
+    GEOMETRY_TARGETS,
+    RESOLVE_TARGETS,
+    SAMPLES,
+    Program,
+    Targets,
+    colour_attachments,
+    gl_context,
+)
 from datagen.render.cameras import Camera, project  # noqa: E402
 from datagen.render.lights import (  # noqa: E402
     MAX_EMITTERS,
@@ -50,39 +57,10 @@ from datagen.render.lights import (  # noqa: E402
     emitters,
 )
 
-SAMPLES = 4
 # Vertex layout: position, normal, sRGB colour (3 floats each), uv (2 floats).
 VERTEX_FLOATS = (3, 3, 3, 2)
-# Multisampled: sRGB albedo, world normals as (n + 1) / 2, z-depth at the pixel centre; then
-# the depth buffer.
-GEOMETRY_TARGETS = (GL.GL_RGBA8, GL.GL_RGB10_A2, GL.GL_R32F)
-# Resolved, each read straight into its output array: premultiplied sRGB, coverage,
-# camera-frame normal, z-depth (format and type of glReadPixels after each).
-RESOLVE_TARGETS = ((GL.GL_RGBA8, GL.GL_RGB, GL.GL_UNSIGNED_BYTE),
-                   (GL.GL_R8, GL.GL_RED, GL.GL_UNSIGNED_BYTE),
-                   (GL.GL_RGBA32F, GL.GL_RGB, GL.GL_FLOAT),
-                   (GL.GL_R32F, GL.GL_RED, GL.GL_FLOAT))
 SAMPLER_UNITS = {"albedo_samples": 0, "normal_samples": 1, "centre_depth_samples": 2,
                  "depth_samples": 3, "albedo_texture": 4}
-
-
-def gl_context() -> object:
-    """A current headless OpenGL context on the platform PYOPENGL_PLATFORM names."""
-    platform = os.environ["PYOPENGL_PLATFORM"]
-    if platform == "egl":
-        from pyrender.platforms import egl
-
-        device = egl.get_device_by_index(int(os.environ.get("EGL_DEVICE_ID", "0")))
-        context = egl.EGLPlatform(8, 8, device=device)
-    elif platform == "osmesa":
-        from pyrender.platforms.osmesa import OSMesaPlatform
-
-        context = OSMesaPlatform(8, 8)
-    else:
-        raise ValueError(f"unsupported PYOPENGL_PLATFORM {platform!r}: use egl or osmesa")
-    context.init_context()
-    context.make_current()
-    return context
 
 
 def projection_matrix(camera: Camera) -> np.ndarray:
@@ -152,77 +130,6 @@ def closed_and_outward(vertices: np.ndarray, faces: np.ndarray) -> bool:
     return float(np.einsum("ij,ij->", v0, np.cross(v1, v2))) > 0.0
 
 
-class _Program:
-    """A linked GLSL program and its uniform locations, looked up once."""
-
-    def __init__(self, vertex: str, fragment: str) -> None:
-        self.id = compileProgram(compileShader(vertex, GL.GL_VERTEX_SHADER),
-                                 compileShader(fragment, GL.GL_FRAGMENT_SHADER), validate=False)
-        self.locations: dict[str, int] = {}
-
-    def location(self, name: str) -> int:
-        if name not in self.locations:
-            self.locations[name] = GL.glGetUniformLocation(self.id, name)
-        return self.locations[name]
-
-
-def _colour_attachments(count: int) -> list[int]:
-    """The first `count` colour attachment points of a framebuffer."""
-    return [GL.GL_COLOR_ATTACHMENT0 + i for i in range(count)]
-
-
-def _check_framebuffer(name: str) -> None:
-    status = GL.glCheckFramebufferStatus(GL.GL_FRAMEBUFFER)
-    if status != GL.GL_FRAMEBUFFER_COMPLETE:
-        raise RuntimeError(f"the {name} framebuffer is incomplete (status {status:#x})")
-
-
-@dataclass
-class _Targets:
-    """The framebuffers of one image size: the multisampled geometry targets (textures, read
-    by the resolve passes), and the resolved outputs with the mark depth buffer."""
-
-    width: int
-    height: int
-    geometry: int
-    resolved: int
-    textures: list[int]
-    renderbuffers: list[int]
-
-    @classmethod
-    def create(cls, width: int, height: int) -> _Targets:
-        geometry = int(GL.glGenFramebuffers(1))
-        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, geometry)
-        formats = (*GEOMETRY_TARGETS, GL.GL_DEPTH_COMPONENT32F)
-        attachments = [*_colour_attachments(len(GEOMETRY_TARGETS)), GL.GL_DEPTH_ATTACHMENT]
-        textures = [int(t) for t in GL.glGenTextures(len(formats))]
-        for texture, internal, attachment in zip(textures, formats, attachments, strict=True):
-            GL.glBindTexture(GL.GL_TEXTURE_2D_MULTISAMPLE, texture)
-            GL.glTexImage2DMultisample(GL.GL_TEXTURE_2D_MULTISAMPLE, SAMPLES, internal, width,
-                                       height, GL.GL_TRUE)
-            GL.glFramebufferTexture2D(GL.GL_FRAMEBUFFER, attachment,
-                                      GL.GL_TEXTURE_2D_MULTISAMPLE, texture, 0)
-        _check_framebuffer("geometry")
-        resolved = int(GL.glGenFramebuffers(1))
-        GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, resolved)
-        formats = (*(target[0] for target in RESOLVE_TARGETS), GL.GL_DEPTH_COMPONENT16)
-        attachments = [*_colour_attachments(len(RESOLVE_TARGETS)), GL.GL_DEPTH_ATTACHMENT]
-        renderbuffers = [int(r) for r in GL.glGenRenderbuffers(len(formats))]
-        for renderbuffer, internal, attachment in zip(renderbuffers, formats, attachments,
-                                                      strict=True):
-            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, renderbuffer)
-            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, internal, width, height)
-            GL.glFramebufferRenderbuffer(GL.GL_FRAMEBUFFER, attachment, GL.GL_RENDERBUFFER,
-                                         renderbuffer)
-        _check_framebuffer("resolve")
-        return cls(width, height, geometry, resolved, textures, renderbuffers)
-
-    def release(self) -> None:
-        GL.glDeleteFramebuffers(2, [self.geometry, self.resolved])
-        GL.glDeleteTextures(self.textures)
-        GL.glDeleteRenderbuffers(len(self.renderbuffers), self.renderbuffers)
-
-
 class RasterBackend:
     """OpenGL rasterization with deferred Lambertian shading in GLSL."""
 
@@ -231,10 +138,10 @@ class RasterBackend:
     def __init__(self, settings: RenderSettings) -> None:
         self.settings = settings
         self.context: object | None = None
-        self.geometry: dict[bool, _Program] = {}
-        self.mark: _Program | None = None
-        self.shade: _Program | None = None
-        self.targets: _Targets | None = None
+        self.geometry: dict[bool, Program] = {}
+        self.mark: Program | None = None
+        self.shade: Program | None = None
+        self.targets: Targets | None = None
         self.screen_vao = self.mesh_vao = 0
         self.buffers: list[int] = []
         self.texture: int | None = None
@@ -261,11 +168,11 @@ class RasterBackend:
         self.context = gl_context()
         textured = glsl.GEOMETRY_FRAGMENT.replace("#version 330 core",
                                                   "#version 330 core\n#define TEXTURED", 1)
-        self.geometry = {flag: _Program(glsl.GEOMETRY_VERTEX, fragment)
+        self.geometry = {flag: Program(glsl.GEOMETRY_VERTEX, fragment)
                          for flag, fragment in ((False, glsl.GEOMETRY_FRAGMENT),
                                                 (True, textured))}
-        self.mark = _Program(glsl.SCREEN_VERTEX, glsl.MARK_FRAGMENT.format(samples=SAMPLES))
-        self.shade = _Program(glsl.SCREEN_VERTEX, glsl.SHADE_FRAGMENT.format(
+        self.mark = Program(glsl.SCREEN_VERTEX, glsl.MARK_FRAGMENT.format(samples=SAMPLES))
+        self.shade = Program(glsl.SCREEN_VERTEX, glsl.SHADE_FRAGMENT.format(
             samples=SAMPLES, max_directional=MAX_LIGHTS, max_emitters=MAX_EMITTERS))
         for program in (*self.geometry.values(), self.mark, self.shade):
             GL.glUseProgram(program.id)
@@ -322,11 +229,11 @@ class RasterBackend:
             GL.glDeleteTextures([self.texture])
             self.texture = None
 
-    def _targets_for(self, width: int, height: int) -> _Targets:
+    def _targets_for(self, width: int, height: int) -> Targets:
         if self.targets is None or (self.targets.width, self.targets.height) != (width, height):
             if self.targets is not None:
                 self.targets.release()
-            self.targets = _Targets.create(width, height)
+            self.targets = Targets.create(width, height)
         return self.targets
 
     def render(self, camera: Camera, lights: list[Light], environment: Environment,
@@ -349,18 +256,18 @@ class RasterBackend:
         GL.glPixelStorei(GL.GL_PACK_SKIP_PIXELS, box[0])
         GL.glPixelStorei(GL.GL_PACK_SKIP_ROWS, box[1])
         for attachment, (_, layout, kind), out in zip(
-                _colour_attachments(len(RESOLVE_TARGETS)), RESOLVE_TARGETS, outputs, strict=True):
+                colour_attachments(len(RESOLVE_TARGETS)), RESOLVE_TARGETS, outputs, strict=True):
             GL.glReadBuffer(attachment)
             GL.glReadPixels(*box, layout, kind, out)
         rgb, alpha, normals, depth = outputs
         return RenderedView(rgb=rgb, alpha=alpha, depth=depth, normals=normals)
 
-    def _draw_geometry(self, camera: Camera, targets: _Targets, cull: bool) -> None:
+    def _draw_geometry(self, camera: Camera, targets: Targets, cull: bool) -> None:
         """The multisampled pass, culling back faces if `cull`: half the triangles of a closed
         mesh, each costing llvmpipe a 4 x 4 block of fragments. Only depth is cleared: the
         resolve reads the colour targets at covered samples only."""
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, targets.geometry)
-        GL.glDrawBuffers(len(GEOMETRY_TARGETS), _colour_attachments(len(GEOMETRY_TARGETS)))
+        GL.glDrawBuffers(len(GEOMETRY_TARGETS), colour_attachments(len(GEOMETRY_TARGETS)))
         GL.glDisable(GL.GL_SCISSOR_TEST)  # a whole-buffer clear is llvmpipe's fast one
         GL.glDepthMask(GL.GL_TRUE)
         GL.glClearBufferfv(GL.GL_DEPTH, 0, (1.0,))
@@ -381,11 +288,11 @@ class RasterBackend:
         GL.glDrawElements(GL.GL_TRIANGLES, self.index_count, GL.GL_UNSIGNED_INT, None)
 
     def _draw_resolve(self, camera: Camera, lights: list[Light], environment: Environment,
-                      targets: _Targets, box: tuple[int, int, int, int]) -> None:
+                      targets: Targets, box: tuple[int, int, int, int]) -> None:
         """Within the pixel box: mark the covered pixels in the mark depth buffer (zeroing the
         outputs), then shade only those."""
         GL.glBindFramebuffer(GL.GL_FRAMEBUFFER, targets.resolved)
-        GL.glDrawBuffers(len(RESOLVE_TARGETS), _colour_attachments(len(RESOLVE_TARGETS)))
+        GL.glDrawBuffers(len(RESOLVE_TARGETS), colour_attachments(len(RESOLVE_TARGETS)))
         GL.glEnable(GL.GL_SCISSOR_TEST)
         GL.glScissor(*box)
         for unit, texture in enumerate(targets.textures):
