@@ -2,20 +2,24 @@
 
 Point clouds of different sizes travel as one concatenated [N, 3] tensor with `offsets`
 ([B + 1], cumulative sizes), so no padding reaches the network. The geometry the network needs
-(farthest point sampling, kNN, three-nearest interpolation) is written with torch tensor ops
-(`cdist`, `topk`, a batched sampling loop) instead of the usual custom CUDA kernels, so the same
-code runs on CPU and GPU. That geometry depends on the points alone, so `plan_levels` computes it
-once per forward pass (or once in a data-loading worker) and every layer of a level reuses it.
+(farthest point sampling, kNN, three-nearest interpolation) needs no custom CUDA kernels: on CPU
+tensors it uses a KD-tree (napf) and fpsample, on other devices blocked torch tensor ops
+(distance blocks and `topk`, a batched sampling loop); both give the same neighbours and samples
+(ties aside). That geometry depends on the points alone, so `plan_levels` computes it once per
+forward pass (or once in a data-loading worker) and every layer of a level reuses it.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import fpsample
+import napf
+import numpy as np
 import torch
 from torch import Tensor, nn
 
-# Bound on the [queries, points] distance block kept in memory at once by `knn`.
+# Bound on the [queries, points] distance block kept in memory at once by the device search.
 _KNN_BLOCK_ELEMENTS = 1 << 24
 
 
@@ -25,34 +29,77 @@ def segment_ids(offsets: Tensor) -> Tensor:
     return torch.repeat_interleave(torch.arange(len(sizes), device=offsets.device), sizes)
 
 
+def _kd_tree_search(query: Tensor, ref: Tensor, k: int) -> Tensor:
+    """Local indices [M, k] of the k nearest `ref` points of each query, nearest first (CPU).
+
+    napf (nanoflann) searches in float64: float32 KD searches got neighbour pairs wrong.
+    """
+    if not len(query):
+        return torch.empty(0, k, dtype=torch.long)
+    threads = torch.get_num_threads()
+    tree = napf.KDT(np.ascontiguousarray(ref.detach().numpy(), dtype=np.float64), nthread=threads)
+    queries = np.ascontiguousarray(query.detach().numpy(), dtype=np.float64)
+    _, idx = tree.knn_search(queries, k, nthread=threads)
+    return torch.from_numpy(idx.astype(np.int64))
+
+
+def _block_search(query: Tensor, ref: Tensor, k: int) -> Tensor:
+    """Local indices [M, k] of the k nearest `ref` points of each query, nearest first.
+
+    Squared distances of blocks of queries to all of `ref` (at most _KNN_BLOCK_ELEMENTS at
+    once), then `topk`. Written out per coordinate rather than with `torch.cdist`: its matrix
+    product mode loses precision at small distances (a point's distance to itself comes out
+    up to ~5e-4 in the unit ball, not 0) and its exact mode runs one GPU thread block per pair.
+    """
+    block = max(1, _KNN_BLOCK_ELEMENTS // len(ref))
+    found = [torch.empty(0, k, dtype=torch.long, device=query.device)]
+    for start in range(0, len(query), block):
+        q = query[start : start + block]
+        d = sum((q[:, c, None] - ref[None, :, c]).square() for c in range(query.shape[1]))
+        found.append(d.topk(k, dim=1, largest=False).indices)
+    return torch.cat(found)
+
+
 def knn(
     query: Tensor, query_offsets: Tensor, ref: Tensor, ref_offsets: Tensor, k: int
 ) -> tuple[Tensor, Tensor]:
     """The k nearest `ref` points of every `query` point within the same shape.
 
     Returns global indices into `ref` [M, k], nearest first, and the distances [M, k]. A query
-    point that is also a reference point finds itself first. Distances come from `cdist` in
-    blocks of queries so that memory stays bounded for large clouds.
+    point that is also a reference point finds itself (or a duplicate of itself) first. CPU
+    tensors are searched with a KD-tree, others in bounded blocks of brute-force distances; the
+    two find the same neighbours (ties aside), and the distances are recomputed from the points
+    found, so they agree too.
     """
-    indices, distances = [], []
+    search = _kd_tree_search if query.device.type == "cpu" else _block_search
+    indices = []
     for b in range(len(query_offsets) - 1):
         q0, q1 = int(query_offsets[b]), int(query_offsets[b + 1])
         r0, r1 = int(ref_offsets[b]), int(ref_offsets[b + 1])
         if r1 - r0 < k:
             raise ValueError(f"shape {b} has {r1 - r0} points at some level, fewer than k={k}")
-        block = max(1, _KNN_BLOCK_ELEMENTS // (r1 - r0))
-        refs = ref[r0:r1]
-        for start in range(q0, q1, block):
-            d = torch.cdist(query[start : min(start + block, q1)], refs)
-            dist, idx = d.topk(k, dim=1, largest=False)
-            indices.append(idx + r0)
-            distances.append(dist)
-    return torch.cat(indices), torch.cat(distances)
+        indices.append(search(query[q0:q1], ref[r0:r1], k).to(query.device) + r0)
+    idx = torch.cat(indices)
+    return idx, (ref[idx] - query.unsqueeze(1)).norm(dim=-1)
 
 
-def farthest_point_sampling(points: Tensor, offsets: Tensor, counts: Tensor) -> Tensor:
-    """Global indices of `counts[b]` farthest-point samples of each shape, starting from the
-    shape's first point.
+def _fps_native(points: Tensor, offsets: Tensor, counts: Tensor) -> Tensor:
+    """`farthest_point_sampling` of CPU tensors, one shape at a time through fpsample.
+
+    Its vanilla FPS does the same float32 arithmetic as `_fps_loop` and so picks the same points
+    (among equally far points it may pick another one), ~5x faster at 20k points. Its bucket /
+    KD-tree variants would be faster still but ignore the start point (fpsample 1.0.2).
+    """
+    cloud = points.detach().numpy()
+    bounds = zip(offsets[:-1].tolist(), offsets[1:].tolist(), counts.tolist(), strict=True)
+    return torch.cat([
+        torch.from_numpy(fpsample.fps_sampling(cloud[a:b], m, start_idx=0).astype(np.int64)) + a
+        for a, b, m in bounds
+    ])
+
+
+def _fps_loop(points: Tensor, offsets: Tensor, counts: Tensor) -> Tensor:
+    """`farthest_point_sampling` in torch ops, for any device.
 
     All shapes advance together on a padded [B, n_max] distance table (padding rows hold -1 so
     they are never picked), so the loop runs max(counts) times whatever the batch size.
@@ -75,6 +122,17 @@ def farthest_point_sampling(points: Tensor, offsets: Tensor, counts: Tensor) -> 
         far = nearest.argmax(dim=1)
     keep = torch.arange(m_max, device=points.device) < counts.unsqueeze(1)
     return (chosen + offsets[:-1].unsqueeze(1))[keep]
+
+
+def farthest_point_sampling(points: Tensor, offsets: Tensor, counts: Tensor) -> Tensor:
+    """Global indices of `counts[b]` farthest-point samples of each shape, starting from the
+    shape's first point.
+
+    fpsample on CPU, a torch loop elsewhere: the same samples (ties aside), O(N) memory and
+    O(N * counts) time either way.
+    """
+    sample = _fps_native if points.device.type == "cpu" else _fps_loop
+    return sample(points, offsets, counts)
 
 
 @dataclass
