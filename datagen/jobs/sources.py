@@ -7,19 +7,30 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
+from datagen.characters.contacts import CONTACT_PAIRS
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.runner import InputItem, discover_inputs
 
 METADATA_FILE = "metadata.parquet"
+GAP_COLUMNS = tuple(CONTACT_PAIRS)
 
 
 def character_metadata(meshes_dir: Path) -> dict[str, dict[str, Any]]:
-    """Subject, pose and topology per mesh file from a `datagen characters` metadata table."""
+    """Subject, pose, topology, and where the table has them the pose family and the smallest
+    contact gap, per mesh file of a `datagen characters` metadata table."""
     path = meshes_dir / METADATA_FILE
     if not path.exists():
         return {}
-    table = pq.read_table(path, columns=["file", "subject", "pose", "topology"]).to_pylist()
-    return {row.pop("file"): row for row in table}
+    names = pq.read_schema(path).names
+    optional = [c for c in ("pose_family", *GAP_COLUMNS) if c in names]
+    rows = pq.read_table(path, columns=["file", "subject", "pose", "topology", *optional])
+    extras = {}
+    for row in rows.to_pylist():
+        gaps = [row.pop(c) for c in GAP_COLUMNS if c in row]
+        if gaps:
+            row["contact_gap"] = min(gaps)
+        extras[row.pop("file")] = row
+    return extras
 
 
 def find_meshes(meshes_dir: Path, stage: str) -> tuple[list[InputItem], list[dict[str, Any]]]:

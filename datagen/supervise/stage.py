@@ -71,6 +71,8 @@ def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
         "subject": item.extra.get("subject"),
         "pose": item.extra.get("pose"),
         "topology": item.extra.get("topology"),
+        "pose_family": item.extra.get("pose_family"),
+        "contact_gap": item.extra.get("contact_gap"),
         "n_points": len(tet.vertices),
         "k": params["k"],
         "points": tet.vertices.astype(np.float32),

@@ -16,7 +16,8 @@ import schemas
 from schemas.conventions import check_split, label_scales
 
 KIND = "supervision"
-INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "n_points", "k"]
+INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "pose_family",
+                 "contact_gap", "n_points", "k"]
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,8 @@ class RowRef:
     pose: str | None
     topology: str | None
     n_points: int
+    pose_family: str | None = None
+    contact_gap: float | None = None
 
 
 @dataclass(frozen=True)
@@ -90,7 +93,8 @@ def index_shards(directory: Path, split: str) -> ShardIndex:
             rows = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
             chosen = [(i, r) for i, r in enumerate(rows) if r["split"] == split]
             refs += [RowRef(path, group, i, r["sample_id"], r["mesh_id"], r["subject"],
-                            r["pose"], r["topology"], int(r["n_points"])) for i, r in chosen]
+                            r["pose"], r["topology"], int(r["n_points"]), r["pose_family"],
+                            r["contact_gap"]) for i, r in chosen]
             ks.update(int(r["k"]) for _, r in chosen)
     if len(ks) > 1:
         raise ValueError(f"shards in {directory} mix KNN sizes k={sorted(ks)}; use one datagen run")

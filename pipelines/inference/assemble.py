@@ -3,10 +3,16 @@
 The network predicts L_ij for each point i and each of its k nearest neighbours j, so a pair
 {i, j} can be predicted twice (i in knn[j] and j in knn[i]) or once. Two rules make a symmetric L:
 
+- "union" (the default here, a departure from the public code): keep a pair when either
+  direction is predicted; its value is the mean of the available predictions (one or two).
+  With ground-truth labels on anny bodies it scores Weight L1 0.10-0.24 at 16 handles where
+  "mutual" scores 0.32-0.70: dropping one-way pairs removes real edges.
 - "mutual" (the public code's rule): keep a pair only when both directions are predicted; its
   value is the mean of the two predictions.
-- "union": keep a pair when either direction is predicted; its value is the mean of the
-  available predictions (one or two).
+
+A hard-sparsity threshold on the predicted edge weight can drop pairs the network deems
+non-edges: soft W leaks weight across gaps between parts (small non-edge entries of 2% of the
+mean |L| raised a perfect operator's Weight L1 from 0.26 to 0.70).
 
 The diagonal is minus the row's off-diagonal sum, so L has zero row sums (libigl's convention:
 negative semi-definite when the off-diagonals are mostly positive).
@@ -16,12 +22,14 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import minimum_spanning_tree
 
 RULES = ("mutual", "union")
 
 
-def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray,
-                       rule: str = "mutual") -> sp.csr_matrix:
+def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str = "union",
+                       W_pairs: np.ndarray | None = None,
+                       edge_threshold: float = 0.0) -> sp.csr_matrix:
     """Symmetric sparse L with zero row sums from predictions on KNN pairs.
 
     Parameters
@@ -29,7 +37,13 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray,
     n : number of points.
     knn : [n, k] int indices of each point's neighbours (no self, no repeats within a row).
     L_pairs : [n, k] predicted L_ij for those pairs.
-    rule : "mutual" or "union" (see the module docstring).
+    rule : "union" (this project's default) or "mutual" (the public code's); see the module
+        docstring.
+    W_pairs : [n, k] predicted edge weights alpha_ij in [0, 1]; needed for a threshold.
+    edge_threshold : pairs whose mean predicted edge weight is below it are dropped (hard
+        sparsity), except the pairs of a maximum spanning forest of the kept graph by edge
+        weight, so that dropping never cuts a connected part off (BBW gives such a part no
+        weight from handles outside it).
 
     Returns
     -------
@@ -38,19 +52,40 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray,
     knn = np.asarray(knn)
     L_pairs = np.asarray(L_pairs, dtype=np.float64)
     _check(n, knn, L_pairs, rule)
+    if edge_threshold > 0 and W_pairs is None:
+        raise ValueError("an edge threshold needs the predicted edge weights W_pairs")
     rows = np.repeat(np.arange(n, dtype=np.int64), knn.shape[1])
     cols = knn.astype(np.int64).ravel()
     low, high = np.minimum(rows, cols), np.maximum(rows, cols)
     keys, inverse, directions = np.unique(low * n + high, return_inverse=True,
                                           return_counts=True)
-    sums = np.bincount(inverse, weights=L_pairs.ravel(), minlength=len(keys))
+    values = np.bincount(inverse, weights=L_pairs.ravel(), minlength=len(keys)) / directions
     keep = directions == 2 if rule == "mutual" else directions >= 1
-    i, j = keys[keep] // n, keys[keep] % n
-    values = sums[keep] / directions[keep]
+    i, j = keys // n, keys % n
+    if edge_threshold > 0:
+        weight = np.bincount(inverse, weights=np.asarray(W_pairs, np.float64).ravel(),
+                             minlength=len(keys)) / directions
+        keep &= (weight >= edge_threshold) | _spanning_forest(n, keys, weight, keep)
+    i, j, values = i[keep], j[keep], values[keep]
     off = sp.coo_matrix((np.concatenate([values, values]),
                          (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
     off = off.tocsr()
     return (off - sp.diags(np.asarray(off.sum(axis=1)).ravel())).tocsr()
+
+
+def _spanning_forest(n: int, keys: np.ndarray, weight: np.ndarray,
+                     candidate: np.ndarray) -> np.ndarray:
+    """Mask over the sorted pair keys (low * n + high) of the candidate pairs on a maximum
+    spanning forest by edge weight: the most edge-like pairs that keep every connected part of
+    the candidate graph connected."""
+    # scipy finds minimum spanning trees and drops explicit zeros: weights 2 - w lie in [1, 2].
+    graph = sp.coo_matrix((2.0 - weight[candidate], (keys[candidate] // n, keys[candidate] % n)),
+                          shape=(n, n)).tocsr()
+    forest = minimum_spanning_tree(graph).tocoo()
+    on_forest = np.zeros(len(keys), dtype=bool)
+    low, high = np.minimum(forest.row, forest.col), np.maximum(forest.row, forest.col)
+    on_forest[np.searchsorted(keys, low.astype(np.int64) * n + high)] = True
+    return on_forest
 
 
 def energy_matrix(L: sp.spmatrix, inv_mass: np.ndarray, eps: float = 1e-8) -> sp.csr_matrix:

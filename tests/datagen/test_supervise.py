@@ -224,7 +224,7 @@ def test_process_pool_writes_the_same_shards_as_one_worker(
     assert ours == [p.read_bytes() for p in committed_shards(supervision_data, "supervision")]
 
 
-def test_characters_metadata_splits_by_subject(tmp_path: Path) -> None:
+def test_characters_metadata_splits_by_subject_and_carries_pose_family(tmp_path: Path) -> None:
     meshes = tmp_path / "meshes"
     files = []
     for subject in range(4):
@@ -235,7 +235,9 @@ def test_characters_metadata_splits_by_subject(tmp_path: Path) -> None:
             sphere.apply_scale([1.0, 1.0 + 0.2 * subject, 1.0])
             sphere.export(meshes / name)
             files.append({"file": name, "subject": f"subject-{subject}", "pose": f"pose-{pose}",
-                          "topology": "icosphere-2"})
+                          "topology": "icosphere-2", "pose_family": ("free", "legs-crossed")[pose],
+                          "gap_arm_l_torso": 0.2, "gap_arm_r_torso": 0.1 + subject,
+                          "gap_legs": 0.05 * pose})
     pq.write_table(pa.Table.from_pylist(files), meshes / "metadata.parquet")
     run_datagen("supervise", "--meshes", str(meshes), "--out", str(tmp_path / "data"),
                 "--quality", "fast", "--seed", "3", "--split-fractions", "0.5", "0.25", "0.25",
@@ -245,6 +247,10 @@ def test_characters_metadata_splits_by_subject(tmp_path: Path) -> None:
     by_subject: dict[str, set[str]] = {}
     for row in samples:
         assert row["group"] == row["subject"] and row["topology"] == "icosphere-2"
+        pose = int(row["pose"][-1])
+        assert row["pose_family"] == ("free", "legs-crossed")[pose]
+        assert row["contact_gap"] == pytest.approx(min(0.2, 0.1 + int(row["subject"][-1]),
+                                                       0.05 * pose))
         by_subject.setdefault(row["subject"], set()).add(row["split"])
     assert all(len(splits) == 1 for splits in by_subject.values())
     assert len(set().union(*by_subject.values())) >= 2

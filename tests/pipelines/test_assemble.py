@@ -65,3 +65,25 @@ def test_energy_is_positive_definite_with_a_relative_ridge() -> None:
     np.testing.assert_allclose(scaled, 100 * A, rtol=1e-12)
     with pytest.raises(ValueError, match="positive"):
         energy_matrix(L, -inv_mass)
+
+
+def test_union_is_the_default_rule() -> None:
+    union = assemble_laplacian(4, KNN, PAIRS, rule="union").toarray()
+    np.testing.assert_array_equal(assemble_laplacian(4, KNN, PAIRS).toarray(), union)
+
+
+def test_threshold_drops_non_edges_but_never_disconnects() -> None:
+    # A chain 0-1-2-3-4 of sure edges (W = 0.9) plus long pairs {0,2}, {2,4} the network doubts
+    # (W = 0.2), and a weak bridge {4,5} (W = 0.1) that is the only link to point 5.
+    knn = np.array([[1, 2], [0, 2], [1, 3], [2, 4], [3, 5], [4, 3]])
+    W = np.array([[0.9, 0.2], [0.9, 0.9], [0.9, 0.9], [0.9, 0.9], [0.9, 0.1], [0.1, 0.05]])
+    L_pairs = np.ones(knn.shape)
+    soft = assemble_laplacian(6, knn, L_pairs, W_pairs=W)
+    hard = assemble_laplacian(6, knn, L_pairs, W_pairs=W, edge_threshold=0.5).toarray()
+    assert soft[0, 2] != 0 and hard[0, 2] == 0       # a doubted pair is dropped
+    assert hard[4, 5] != 0                            # the only link to point 5 stays
+    assert hard[3, 5] == 0                            # a weaker second link does not
+    assert all(hard[a, a + 1] != 0 for a in range(4))  # sure edges stay
+    np.testing.assert_allclose(hard.sum(axis=1), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="edge weights"):
+        assemble_laplacian(6, knn, L_pairs, edge_threshold=0.5)
