@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any, NamedTuple
 
 import torch
 from torch import Tensor, nn
 
 from pipelines.laplacian.pointtransformer import Level, PointTransformer
+from schemas.options import option
 
 # How the pair feature g = (gamma1(p_i, p_j), gamma2(f_i, f_j)) is built (paper Table 4):
 # "ad_em": gamma1 = absolute difference (AD), gamma2 = element-wise multiplication (EM), the
@@ -49,18 +50,26 @@ class ModelConfig:
         KNN pairs per point that the network is trained and queried on.
     """
 
-    channels: tuple[int, ...] = (64, 64, 128, 256, 512)
-    blocks: tuple[int, ...] = (1, 1, 1, 1, 1)
-    k_encoder: int = 16
+    channels: tuple[int, ...] = field(default=(64, 64, 128, 256, 512), metadata=option(
+        "encoder widths per level, e.g. 64,64,128", sep=","))
+    blocks: tuple[int, ...] = field(default=(1, 1, 1, 1, 1), metadata=option(
+        "encoder blocks per level, e.g. 1,1,1", sep=","))
+    k_encoder: int = field(default=16, metadata=option("neighbours of attention and pooling"))
     ratio: float = 0.25
     share: int = 8
-    head_widths: tuple[int, ...] = (128, 256)
-    dropout: float = 0.5
+    head_widths: tuple[int, ...] = field(default=(128, 256), metadata=option(
+        "hidden widths of the MLP heads", sep=","))
+    dropout: float = field(default=0.5, metadata=option("dropout of the MLP heads"))
     negative_slope: float = 0.2
-    pair_feature: str = "ad_em"
-    use_alpha: bool = True
-    inv_mass_range: float = 16.0
-    k_pairs: int = 32
+    pair_feature: str = field(default="ad_em", metadata=option(
+        "ad_em: |p_i - p_j| and f_i * f_j (paper); ablations em_only / ad_only use "
+        "element-wise product / absolute difference for both", choices=PAIR_FEATURES))
+    use_alpha: bool = field(default=True, metadata=option(
+        "ablation: L_ij = phi(g) without the edge weight alpha", flag="--no-alpha"))
+    inv_mass_range: float = field(default=16.0, metadata=option(
+        "upper bound of predicted M^-1"))
+    k_pairs: int = field(default=32, metadata=option(
+        "KNN pairs per point (must match the shards)"))
 
     def __post_init__(self) -> None:
         if self.pair_feature not in PAIR_FEATURES:

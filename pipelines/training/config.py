@@ -1,18 +1,30 @@
 """What a training run is configured with: `TrainConfig` (what it learns, stored in every
 checkpoint), `RunOptions` (how it executes), and the optimizer and schedule a config names.
+
+The fields that `train` exposes carry their flag in `option(...)` metadata (see
+`schemas.options`); the command line is built from them.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import torch
 from torch import nn
 
+from pipelines.laplacian.losses import LOSS_KINDS
+from schemas.options import option
+
 OPTIMIZERS = ("adam", "adamw", "sgd")
 SCHEDULES = ("poly", "cosine", "constant")
+
+
+def point_count(text: str) -> int | None:
+    """A point count from the command line, where 0 means all points (None)."""
+    count = int(text)
+    return None if count == 0 else count
 
 
 @dataclass(frozen=True)
@@ -43,22 +55,28 @@ class TrainConfig:
         Seeds initialization, dropout and the data order.
     """
 
-    epochs: int = 100
-    batch_size: int = 8
-    optimizer: str = "adam"
-    lr: float = 1e-3
-    weight_decay: float = 0.0
-    momentum: float = 0.9
-    schedule: str = "poly"
-    poly_power: float = 0.9
-    loss: str = "l1"
-    lambda_w: float = 100.0
-    lambda_m: float = 1.0
-    pair_sampling: str = "knn"
-    pair_rows: int | None = None
-    shuffle_buffer: int = 32
-    grad_clip: float = 0.0
-    seed: int = 0
+    epochs: int = field(default=100, metadata=option("passes over the train split"))
+    batch_size: int = field(default=8, metadata=option("shapes per batch and rank"))
+    optimizer: str = field(default="adam", metadata=option("default: adam", choices=OPTIMIZERS))
+    lr: float = field(default=1e-3, metadata=option("initial learning rate"))
+    weight_decay: float = field(default=0.0,
+                                metadata=option("L2 penalty (decoupled for adamw)"))
+    momentum: float = field(default=0.9, metadata=option("SGD momentum"))
+    schedule: str = field(default="poly", metadata=option("learning-rate decay over the run",
+                                                          choices=SCHEDULES))
+    poly_power: float = field(default=0.9, metadata=option("exponent of the polynomial decay"))
+    loss: str = field(default="l1", metadata=option("l1 (paper Eq. 6) or mse (public code)",
+                                                    choices=LOSS_KINDS))
+    lambda_w: float = field(default=100.0, metadata=option("weight of the W term (paper: 100)"))
+    lambda_m: float = field(default=1.0, metadata=option("weight of the M^-1 term (paper: 1)"))
+    pair_sampling: str = field(default="knn", metadata=option(
+        "ablation: pairs drawn uniformly instead of KNN pairs", flag="--no-kps",
+        const="uniform"))
+    pair_rows: int | None = field(default=None, metadata=option(
+        "points per shape whose pairs enter each step (0: all)", parse=point_count))
+    shuffle_buffer: int = field(default=32, metadata=option("rows in the shuffle buffer"))
+    grad_clip: float = field(default=0.0, metadata=option("max gradient norm (0: off)"))
+    seed: int = field(default=0, metadata=option("seed of initialization, dropout, data order"))
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:
@@ -106,14 +124,19 @@ class RunOptions:
         otherwise); ops that have none only warn.
     """
 
-    device: str = "cpu"
-    workers: int = 0
-    plan_in_workers: bool = True
-    resume: bool = False
-    max_steps: int | None = None
-    checkpoint_every: int = 0
-    log_every: int = 10
-    progress: bool = True
+    device: str = field(default="cpu", metadata=option(
+        "where to train; under torchrun each rank takes GPU LOCAL_RANK", choices=("cpu", "cuda")))
+    workers: int = field(default=0, metadata=option("data-loading processes per rank"))
+    plan_in_workers: bool = field(default=True, metadata=option(
+        "compute the encoder's FPS/kNN plan in the training process"))
+    resume: bool = field(default=False, metadata=option(
+        "continue the run in --out exactly where its last.pt left it"))
+    max_steps: int | None = field(default=None, metadata=option(
+        "stop (saving last.pt) after this many steps"))
+    checkpoint_every: int = field(default=0, metadata=option(
+        "steps between last.pt writes besides epoch ends (0: epoch ends)"))
+    log_every: int = field(default=10, metadata=option("steps between CSV train rows"))
+    progress: bool = field(default=True, metadata=option("no progress bar"))
     deterministic: bool = True
 
 

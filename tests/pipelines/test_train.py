@@ -22,7 +22,7 @@ import torch
 from pipelines.inference.predict import load_model, predict_pairs
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import ModelConfig
-from pipelines.training.cli import main
+from pipelines.training.cli import build_parser, main, resolve_configs
 from pipelines.training.config import RunOptions, TrainConfig
 from pipelines.training.loop import train
 from pipelines.training.presets import preset
@@ -158,6 +158,18 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys, supervision_dir):
     assert main(["--shards", str(supervision_dir), "--out", str(tmp_path / "run"), "--resume",
                  "--no-progress"]) == 2
     assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_cli_flags_override_only_the_fields_they_name():
+    args = build_parser().parse_args(["--shards", "S", "--out", "O", "--config", "small",
+                                      "--channels", "8,8", "--no-alpha", "--pair-rows", "0",
+                                      "--no-kps", "--lr", "0.5", "--no-progress"])
+    model, fit = resolve_configs(args)
+    small_model, small_fit = preset("small")
+    assert model == dataclasses.replace(small_model, channels=(8, 8), blocks=(1, 1),
+                                        use_alpha=False)
+    assert fit == dataclasses.replace(small_fit, pair_rows=None, pair_sampling="uniform", lr=0.5)
+    assert args.no_progress and not args.no_plan_in_workers and args.log_every == 10
 
 
 def test_cli_trains_and_resumes_with_the_runs_own_config(supervision_dir, tmp_path, capsys):
