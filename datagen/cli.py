@@ -11,7 +11,7 @@ from pathlib import Path
 from datagen.geometry.tetwild import PRESETS, TetParams
 from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
-from datagen.render.stage import add_render_parsers
+from datagen.render.cli import add_render_parsers
 
 
 def _characters(args: argparse.Namespace) -> int:

@@ -18,7 +18,8 @@ from scipy.ndimage import map_coordinates
 import schemas
 from datagen.jobs.manifest import committed_shards
 from datagen.render.cameras import Camera, project
-from datagen.render.stage import add_render_parsers, decode_normals
+from datagen.render.cli import add_render_parsers
+from datagen.render.stage import decode_normals
 from tests.datagen.test_render_samples import split_sphere
 from tests.fixtures.meshes import capsule_union, write_bad_meshes
 
