@@ -1,48 +1,107 @@
-"""`datagen render` and `datagen preview`: the render stage's command lines."""
+"""`datagen render` and `datagen preview`: the render stage's command lines.
+
+Every option of the render job is declared once, in OPTIONS: per dataclass of the job, its
+fields that are flags, with spelling and help (`schemas.options` reads types and defaults from
+the fields, adds the flags and reads them back into a RenderJob). The tables live here, not as
+field metadata, because the range dataclasses belong to the modules that draw from them.
+"""
 
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
 from datagen.render.backends.base import BACKENDS, RenderSettings
-from datagen.render.cameras import UP_AXES, CameraRanges
-from datagen.render.lights import LIGHT_KINDS, LightRanges
+from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
+from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges
 from datagen.render.samples import SampleRanges
 from datagen.render.stage import OUTPUTS, STAGE, RenderJob, render_stage
+from schemas.options import Option, add_options, option_values
+
+# The flags of `datagen render` by dataclass and field, in the order `--help` lists them. The
+# up axis is one flag for cameras and lights (CameraRanges.up); the split options come from
+# `add_job_options`, shared with `datagen supervise`.
+OPTIONS: dict[type, dict[str, Option]] = {
+    RenderJob: {
+        "seed": Option("seed of every random draw"),
+        "views": Option("views per mesh"),
+        "size": Option("image width and height in pixels"),
+        "renderer": Option("pyrender: rasterized, fast, no shadows; mitsuba: path traced, soft "
+                           "shadows and interreflections", choices=sorted(BACKENDS)),
+        "require_watertight": Option("fail open and non-manifold surfaces instead of labelling "
+                                     "them by winding number"),
+    },
+    RenderSettings: {
+        "spp": Option("mitsuba samples per pixel"),
+        "max_depth": Option("mitsuba path length; 2 is direct light only"),
+    },
+    CameraRanges: {
+        "projection": Option("camera model; mixed draws orthographic with --orthographic-share",
+                             choices=PROJECTION_CHOICES),
+        "orthographic_share": Option("share of orthographic views when mixed"),
+        "elevation_deg": Option("camera elevation range in degrees", flag="--elevation"),
+        "fov_deg": Option("perspective vertical field of view in degrees", flag="--fov"),
+        "fill": Option("share of the image height the bounding sphere spans (sets distance or "
+                       "zoom)"),
+        "jitter": Option("look-at jitter, standard deviation in bounding radii"),
+        "up": Option("world up axis (characters are z-up; glTF files are y-up)",
+                     choices=sorted(UP_AXES)),
+    },
+    LightRanges: {
+        "count": Option("number of lights per view", flag="--lights"),
+        "kinds": Option("kinds to draw from", flag="--light-kinds", choices=LIGHT_KINDS,
+                        shown_default="all"),
+        "elevation_deg": Option("light elevation range in degrees", flag="--light-elevation"),
+        "irradiance": Option("irradiance per light in W/m^2", flag="--light-irradiance"),
+        "distance": Option("point and area light distance in bounding radii",
+                           flag="--light-distance"),
+        "area_size": Option("area light side in bounding radii"),
+        "saturation": Option("largest colour saturation of a light", flag="--light-saturation"),
+        "environment": Option("environment light: constant, order-2 spherical harmonics, or "
+                              "either at random", choices=ENVIRONMENT_CHOICES),
+        "ambient": Option("mean environment radiance"),
+        "sh_variation": Option("strength of the SH environment's directional part relative to "
+                               "its mean"),
+    },
+    AlbedoRanges: {
+        "parts": Option("colour regions of a random albedo (meshes without texture or colours)",
+                        flag="--albedo-parts"),
+    },
+    SampleRanges: {
+        "query_points": Option("labelled query points"),
+        "uniform_fraction": Option("share of them uniform in the bounding box"),
+        "sigmas": Option("near-surface Gaussian offsets in bounding radii, one equal share each"),
+        "bbox_padding": Option("box padding as a share of its extent"),
+        "surface_points": Option("coloured surface points"),
+    },
+}
+GROUPS = {
+    CameraRanges: "cameras (azimuth is stratified over the full circle)",
+    LightRanges: "lights (strengths are irradiance at the object centre)",
+    SampleRanges: "reconstructor samples (per mesh)",
+}
 
 
 def job_from_args(args: argparse.Namespace) -> RenderJob:
     """The job a parsed `datagen render` command line describes."""
+
+    def values(cls: type, **extra: Any) -> dict[str, Any]:
+        return {**option_values(args, cls, specs=OPTIONS[cls]), **extra}
+
     return RenderJob(
-        seed=args.seed,
-        views=args.views,
-        size=args.size,
-        renderer=args.renderer,
-        settings=RenderSettings(spp=args.spp, max_depth=args.max_depth),
-        cameras=CameraRanges(projection=args.projection,
-                             orthographic_share=args.orthographic_share,
-                             elevation_deg=tuple(args.elevation), fov_deg=tuple(args.fov),
-                             fill=tuple(args.fill), jitter=args.jitter, up=args.up),
-        lights=LightRanges(count=tuple(args.lights), kinds=tuple(args.light_kinds),
-                           elevation_deg=tuple(args.light_elevation),
-                           irradiance=tuple(args.light_irradiance),
-                           distance=tuple(args.light_distance), area_size=tuple(args.area_size),
-                           saturation=args.light_saturation, environment=args.environment,
-                           ambient=tuple(args.ambient), sh_variation=args.sh_variation,
-                           up=args.up),
-        albedo=AlbedoRanges(parts=tuple(args.albedo_parts)),
-        samples=SampleRanges(query_points=args.query_points,
-                             uniform_fraction=args.uniform_fraction, sigmas=tuple(args.sigmas),
-                             bbox_padding=args.bbox_padding,
-                             surface_points=args.surface_points),
-        require_watertight=args.require_watertight,
+        **values(RenderJob),
+        settings=RenderSettings(**values(RenderSettings)),
+        cameras=CameraRanges(**values(CameraRanges)),
+        lights=LightRanges(**values(LightRanges, up=args.up)),
+        albedo=AlbedoRanges(**values(AlbedoRanges)),
+        samples=SampleRanges(**values(SampleRanges)),
         split_by=args.split_by,
         split_fractions=tuple(args.split_fractions),
     )
@@ -87,72 +146,6 @@ def _preview_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def _pair(parser: argparse.ArgumentParser, flag: str, default: tuple, text: str,
-          kind: type = float) -> None:
-    parser.add_argument(flag, type=kind, nargs=2, default=default, metavar=("LOW", "HIGH"),
-                        help=f"{text} (default: {default[0]} {default[1]})")
-
-
-def _add_camera_options(parser: argparse.ArgumentParser) -> None:
-    cameras = CameraRanges()
-    group = parser.add_argument_group("cameras (azimuth is stratified over the full circle)")
-    group.add_argument("--projection", choices=("perspective", "orthographic", "mixed"),
-                       default=cameras.projection,
-                       help="camera model; mixed draws orthographic with --orthographic-share "
-                       "(default: %(default)s)")
-    group.add_argument("--orthographic-share", type=float, default=cameras.orthographic_share,
-                       help="share of orthographic views when mixed (default: %(default)s)")
-    _pair(group, "--elevation", cameras.elevation_deg, "camera elevation range in degrees")
-    _pair(group, "--fov", cameras.fov_deg, "perspective vertical field of view in degrees")
-    _pair(group, "--fill", cameras.fill,
-          "share of the image height the bounding sphere spans (sets distance or zoom)")
-    group.add_argument("--jitter", type=float, default=cameras.jitter,
-                       help="look-at jitter, standard deviation in bounding radii "
-                       "(default: %(default)s)")
-    group.add_argument("--up", choices=sorted(UP_AXES), default=cameras.up,
-                       help="world up axis (characters are z-up; glTF files are y-up) "
-                       "(default: %(default)s)")
-
-
-def _add_light_options(parser: argparse.ArgumentParser) -> None:
-    lights = LightRanges()
-    group = parser.add_argument_group("lights (strengths are irradiance at the object centre)")
-    _pair(group, "--lights", lights.count, "number of lights per view", kind=int)
-    group.add_argument("--light-kinds", nargs="+", choices=LIGHT_KINDS, default=lights.kinds,
-                       help="kinds to draw from (default: all)")
-    _pair(group, "--light-elevation", lights.elevation_deg, "light elevation range in degrees")
-    _pair(group, "--light-irradiance", lights.irradiance, "irradiance per light in W/m^2")
-    _pair(group, "--light-distance", lights.distance,
-          "point and area light distance in bounding radii")
-    _pair(group, "--area-size", lights.area_size, "area light side in bounding radii")
-    group.add_argument("--light-saturation", type=float, default=lights.saturation,
-                       help="largest colour saturation of a light (default: %(default)s)")
-    group.add_argument("--environment", choices=("ambient", "sh", "mixed"),
-                       default=lights.environment,
-                       help="environment light: constant, order-2 spherical harmonics, or "
-                       "either at random (default: %(default)s)")
-    _pair(group, "--ambient", lights.ambient, "mean environment radiance")
-    group.add_argument("--sh-variation", type=float, default=lights.sh_variation,
-                       help="strength of the SH environment's directional part relative to "
-                       "its mean (default: %(default)s)")
-
-
-def _add_sample_options(parser: argparse.ArgumentParser) -> None:
-    samples = SampleRanges()
-    group = parser.add_argument_group("reconstructor samples (per mesh)")
-    group.add_argument("--query-points", type=int, default=samples.query_points,
-                       help="labelled query points (default: %(default)s)")
-    group.add_argument("--uniform-fraction", type=float, default=samples.uniform_fraction,
-                       help="share of them uniform in the bounding box (default: %(default)s)")
-    group.add_argument("--sigmas", type=float, nargs="+", default=samples.sigmas,
-                       help="near-surface Gaussian offsets in bounding radii, one equal share "
-                       "each (default: 0.01 0.05)")
-    group.add_argument("--bbox-padding", type=float, default=samples.bbox_padding,
-                       help="box padding as a share of its extent (default: %(default)s)")
-    group.add_argument("--surface-points", type=int, default=samples.surface_points,
-                       help="coloured surface points (default: %(default)s)")
-
-
 def _add_render(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "render",
@@ -166,25 +159,9 @@ def _add_render(commands: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--meshes", type=Path, required=True, help="folder of mesh files")
     parser.add_argument("--out", type=Path, required=True, help="dataset folder (DATA)")
-    parser.add_argument("--views", type=int, default=12, help="views per mesh (default: 12)")
-    parser.add_argument("--size", type=int, default=512,
-                        help="image width and height in pixels (default: 512)")
-    parser.add_argument("--renderer", choices=sorted(BACKENDS), default="pyrender",
-                        help="pyrender: rasterized, fast, no shadows; mitsuba: path traced, "
-                        "soft shadows and interreflections (default: %(default)s)")
-    parser.add_argument("--spp", type=int, default=16,
-                        help="mitsuba samples per pixel (default: 16)")
-    parser.add_argument("--max-depth", type=int, default=4,
-                        help="mitsuba path length; 2 is direct light only (default: 4)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    _add_camera_options(parser)
-    _add_light_options(parser)
-    _pair(parser, "--albedo-parts", AlbedoRanges().parts,
-          "colour regions of a random albedo (meshes without texture or colours)", kind=int)
-    _add_sample_options(parser)
-    parser.add_argument("--require-watertight", action="store_true",
-                        help="fail open and non-manifold surfaces instead of labelling them by "
-                        "winding number")
+    for cls, specs in OPTIONS.items():
+        group = parser.add_argument_group(GROUPS[cls]) if cls in GROUPS else parser
+        add_options(group, cls, specs=specs)
     add_job_options(parser, shard_size=4)
     parser.set_defaults(func=_render_command)
 

@@ -18,8 +18,8 @@ from scipy.ndimage import map_coordinates
 import schemas
 from datagen.jobs.manifest import committed_shards
 from datagen.render.cameras import Camera, project
-from datagen.render.cli import add_render_parsers
-from datagen.render.stage import decode_normals
+from datagen.render.cli import add_render_parsers, job_from_args
+from datagen.render.stage import RenderJob, decode_normals
 from tests.datagen.test_render_samples import split_sphere
 from tests.fixtures.meshes import capsule_union, write_bad_meshes
 
@@ -32,11 +32,16 @@ LIGHT_COLUMNS = ("light_kind", "light_colour", "light_irradiance", "light_intens
                  "environment_sh")
 
 
-def datagen(*args: str) -> int:
-    """Run a `datagen render` / `datagen preview` command line in this process."""
+def parse(*args: str) -> argparse.Namespace:
+    """A `datagen render` / `datagen preview` command line, parsed."""
     parser = argparse.ArgumentParser(prog="datagen")
     add_render_parsers(parser.add_subparsers(dest="command", required=True))
-    parsed = parser.parse_args([str(a) for a in args])
+    return parser.parse_args([str(a) for a in args])
+
+
+def datagen(*args: str) -> int:
+    """Run a `datagen render` / `datagen preview` command line in this process."""
+    parsed = parse(*args)
     return parsed.func(parsed)
 
 
@@ -71,6 +76,22 @@ def pyrender_data(good_meshes: Path, tmp_path_factory: pytest.TempPathFactory) -
     out = tmp_path_factory.mktemp("pyrender") / "data"
     assert datagen("render", "--meshes", good_meshes, "--out", out, "--seed", "5", *FAST) == 0
     return out
+
+
+def test_render_flags_fill_the_job_fields_they_name() -> None:
+    required = ("render", "--meshes", "M", "--out", "O")
+    assert job_from_args(parse(*required)) == RenderJob()
+    job = job_from_args(parse(*required, "--elevation", "-10", "20", "--light-elevation", "5",
+                              "60", "--up", "y", "--lights", "0", "2", "--light-kinds", "point",
+                              "--sigmas", "0.02", "--albedo-parts", "2", "3", "--spp", "8",
+                              "--require-watertight", "--split-fractions", "0.5", "0.25",
+                              "0.25"))
+    assert job.cameras.elevation_deg == (-10.0, 20.0) and job.lights.elevation_deg == (5.0, 60.0)
+    assert job.cameras.up == job.lights.up == "y"
+    assert job.lights.count == (0, 2) and job.lights.kinds == ("point",)
+    assert job.samples.sigmas == (0.02,) and job.albedo.parts == (2, 3)
+    assert job.settings.spp == 8 and job.require_watertight
+    assert job.split_fractions == (0.5, 0.25, 0.25)
 
 
 def test_bad_inputs_become_failure_rows_and_the_rest_render(tmp_path: Path,
