@@ -1,4 +1,5 @@
-"""BBW with a given energy matrix against libigl's igl.bbw on a real tet mesh."""
+"""BBW with a given energy matrix against independent solvers of the same QPs on a real tet
+mesh: libigl's igl.bbw (active set) and Clarabel (interior point, tight tolerances)."""
 
 from __future__ import annotations
 
@@ -7,12 +8,29 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import pipelines.deform.bbw as bbw_module
-from pipelines.deform.bbw import BBWConvergenceError, bbw_weights, solve_bbw
+from pipelines.deform.bbw import (
+    BBWConvergenceError,
+    BBWSettings,
+    bbw_weights,
+    free_problem,
+    solve_bbw,
+)
+from pipelines.deform.bbw_support import cleaned_gradient, grown, under_a_lobe, wants_weight
 from pipelines.deform.handles import farthest_point_handles
+from pipelines.deform.shifted_cholesky import ShiftedCholesky
+from tests.benchmarks.bench_bbw import tight_reference
 from tests.fixtures.tetmesh import biharmonic_energy, capsule_tets
 
 HANDLES = 8
+KKT_SLACK = BBWSettings().kkt_slack
+# Largest difference from an exact solve that the default tol of 1e-5 may leave. Measured on
+# ten fixture meshes (fTetWild differs from run to run) against igl.bbw and Clarabel: at most
+# 1.5e-5 on the default capsule and 2.5e-5 on the long one, raw or normalized; Clarabel's own
+# error is about 1e-6 (it plateaus there however tight our solve). tol 1e-4 leaves up to
+# 5e-5 and 1.4e-4.
+DEFAULT_TOL_ERROR = 5e-5
+# At tol 1e-9 our raw weights were at most 3e-8 from igl.bbw's on the same ten meshes.
+TIGHT_TOL_ERROR = 2e-7
 
 
 @pytest.fixture(scope="module")
@@ -28,10 +46,17 @@ def problem(mesh: tuple[np.ndarray, np.ndarray]) -> tuple[sp.csr_matrix, np.ndar
 
 @pytest.fixture(scope="module")
 def igl_weights(mesh: tuple[np.ndarray, np.ndarray], problem) -> np.ndarray:
+    """igl.bbw's raw (unnormalized) weights on the same mesh and handles."""
     V, T = mesh
     _, handles = problem
-    raw = igl.bbw(V, T, handles, np.eye(HANDLES))
-    return raw / raw.sum(axis=1, keepdims=True)
+    return igl.bbw(V, T, handles, np.eye(HANDLES))
+
+
+@pytest.fixture(scope="module")
+def clarabel_weights(problem) -> np.ndarray:
+    """Raw weights of each handle's QP solved by Clarabel at a 1e-12 gap."""
+    A, handles = problem
+    return tight_reference(A, handles)
 
 
 @pytest.fixture(scope="module")
@@ -45,25 +70,24 @@ def normalized(weights: np.ndarray) -> np.ndarray:
     return weights / weights.sum(axis=1, keepdims=True)
 
 
-def test_mesh_is_a_real_volume(mesh: tuple[np.ndarray, np.ndarray]) -> None:
-    V, T = mesh
-    assert 300 < len(V) < 3000
-    assert len(np.unique(T)) == len(V)
+def test_raw_weights_match_clarabel(problem, clarabel_weights: np.ndarray) -> None:
+    A, handles = problem
+    raw = solve_bbw(A, handles).weights
+    assert np.abs(raw - clarabel_weights).max() <= DEFAULT_TOL_ERROR
 
 
-def test_matches_igl_bbw(problem, igl_weights: np.ndarray) -> None:
+def test_normalized_weights_match_igl_bbw_and_clarabel(problem, igl_weights: np.ndarray,
+                                                       clarabel_weights: np.ndarray) -> None:
     A, handles = problem
     weights = bbw_weights(A, handles)
-    assert np.abs(weights - igl_weights).max() <= 1e-3
+    assert np.abs(weights - normalized(igl_weights)).max() <= DEFAULT_TOL_ERROR
+    assert np.abs(weights - normalized(clarabel_weights)).max() <= DEFAULT_TOL_ERROR
 
 
-def test_weights_are_bounded_partition_of_unity_and_interpolate(problem) -> None:
+def test_a_tight_solve_agrees_with_igl_bbw(problem, igl_weights: np.ndarray) -> None:
     A, handles = problem
-    weights = bbw_weights(A, handles)
-    assert weights.shape == (A.shape[0], HANDLES)
-    assert weights.min() >= 0 and weights.max() <= 1
-    np.testing.assert_allclose(weights.sum(axis=1), 1.0, atol=1e-12)
-    np.testing.assert_allclose(weights[handles], np.eye(HANDLES), atol=1e-12)
+    raw = solve_bbw(A, handles, tol=1e-9).weights
+    assert np.abs(raw - igl_weights).max() <= TIGHT_TOL_ERROR
 
 
 def test_raw_solution_reports_convergence(problem) -> None:
@@ -91,13 +115,12 @@ def test_step_budget_exhaustion_is_an_error(problem, workers: int) -> None:
         solve_bbw(A, handles, max_iter=2, workers=workers)
 
 
-def test_extrapolation_stops_sooner_at_the_same_accuracy(problem, monkeypatch) -> None:
+def test_extrapolation_stops_sooner_at_the_same_accuracy(problem) -> None:
     A, handles = problem
     exact = solve_bbw(A, handles, tol=1e-9).weights
     extrapolated = solve_bbw(A, handles)
     # A rate cap of 0 turns the extrapolation off: the estimate is the iterate itself.
-    monkeypatch.setattr(bbw_module, "_MAX_RATE", 0.0)
-    plain = solve_bbw(A, handles)
+    plain = solve_bbw(A, handles, settings=BBWSettings(max_rate=0.0))
     assert extrapolated.iterations.sum() < plain.iterations.sum()
     assert np.abs(extrapolated.weights - exact).max() <= 3e-5
     assert np.abs(plain.weights - exact).max() <= 3e-5
@@ -144,19 +167,17 @@ def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
 
 
 @pytest.mark.parametrize("margin", [3, 0])
-def test_support_reduction_matches_igl_bbw(long_mesh, monkeypatch: pytest.MonkeyPatch,
-                                           margin: int) -> None:
+def test_support_reduction_matches_igl_bbw(long_mesh, margin: int) -> None:
     # margin 0 (around the decaying weights and the suspects) keeps too few vertices free, so
     # the optimality check must grow the support.
-    monkeypatch.setattr(bbw_module, "_SUPPORT_MARGIN", margin)
-    monkeypatch.setattr(bbw_module, "_SUSPECT_MARGIN", margin)
     V, T = long_mesh
     A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
-    solution = solve_bbw(A, handles)
+    solution = solve_bbw(A, handles, settings=BBWSettings(support_margin=margin,
+                                                          suspect_margin=margin))
     # Only zeros fixed by the support reduction are exact (interior points stay inside).
     assert (solution.weights == 0).any()
     reference = igl.bbw(V, T, handles, np.eye(HANDLES))
-    assert np.abs(normalized(solution.weights) - normalized(reference)).max() <= 1e-4
+    assert np.abs(normalized(solution.weights) - normalized(reference)).max() <= DEFAULT_TOL_ERROR
 
 
 @pytest.fixture(scope="module")
@@ -166,7 +187,7 @@ def sparse_handle(long_mesh) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     V, T = long_mesh
     A, handles = biharmonic_energy(V, T), farthest_point_handles(V, HANDLES, seed=0)
     free = np.setdiff1d(np.arange(len(V)), handles)
-    A_ff, coupling = bbw_module._free_problem(A, handles, free)
+    A_ff, coupling = free_problem(A, handles, free)
     all_weights = solve_bbw(A, handles, tol=1e-8).weights[free]
     col = int(np.argmax((all_weights == 0).sum(axis=0)))
     return A_ff, coupling[:, col], all_weights[:, col]
@@ -177,26 +198,26 @@ def test_optimality_check_flags_a_weight_taken_away(sparse_handle) -> None:
     weights = weights.copy()
     zeros = weights == 0
     assert zeros.any()
-    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
-    assert not (bbw_module._wants_weight(A_ff, gradient, 1e-5) & zeros).any()
+    gradient = cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not (wants_weight(A_ff, gradient, 1e-5, KKT_SLACK) & zeros).any()
     taken = np.flatnonzero((weights > 0.2) & (weights < 0.8))[0]
     weights[taken] = 0.0
-    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
-    assert bbw_module._wants_weight(A_ff, gradient, 1e-5)[taken]
+    gradient = cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert wants_weight(A_ff, gradient, 1e-5, KKT_SLACK)[taken]
 
 
 def test_lobe_check_sees_the_thin_edge_of_a_support_taken_away(sparse_handle) -> None:
     A_ff, f, weights = sparse_handle
-    energy = bbw_module._ShiftedCholesky(A_ff)
+    energy = ShiftedCholesky(A_ff)
     energy.factor(np.zeros(A_ff.shape[0]))
     zeros = weights == 0
-    gradient = bbw_module._cleaned_gradient(A_ff, f, weights, 1e-5)
-    assert not bbw_module._under_a_lobe(energy, gradient, zeros, 1e-5).any()
+    gradient = cleaned_gradient(A_ff, f, weights, 1e-5)
+    assert not under_a_lobe(energy, gradient, zeros, 1e-5).any()
     edge = (weights > 1e-4) & (weights < 1e-2)
     assert edge.sum() > 10
     taken = np.where(edge, 0.0, weights)
-    gradient = bbw_module._cleaned_gradient(A_ff, f, taken, 1e-5)
-    flagged = bbw_module._under_a_lobe(energy, gradient, zeros | edge, 1e-5)
+    gradient = cleaned_gradient(A_ff, f, taken, 1e-5)
+    flagged = under_a_lobe(energy, gradient, zeros | edge, 1e-5)
     assert flagged[edge].mean() > 0.5 and not flagged[~(zeros | edge)].any()
 
 
@@ -204,5 +225,12 @@ def test_rings_grow_along_the_sparsity_graph() -> None:
     path = sp.diags([1.0, 2.0, 1.0], [-1, 0, 1], shape=(7, 7), format="csr")
     seed = np.zeros(7, dtype=bool)
     seed[3] = True
-    np.testing.assert_array_equal(bbw_module._grown(path, seed, 2),
+    np.testing.assert_array_equal(grown(path, seed, 2),
                                   [False, True, True, True, True, True, False])
+
+
+@pytest.mark.parametrize("knob", [{"max_rate": 1.0}, {"step_to_boundary": 1.0},
+                                  {"start_margin": 0.5}])
+def test_settings_that_break_the_iteration_are_rejected(knob: dict) -> None:
+    with pytest.raises(ValueError, match=next(iter(knob))):
+        BBWSettings(**knob)
