@@ -14,18 +14,27 @@ import trimesh
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.blend import deform_affine, deform_points
 from pipelines.deform.handle_files import read_handles, read_targets
+from pipelines.evaluation.calibration import DEFAULT_THRESHOLDS, calibrate
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
     BASELINES,
+    MAIN,
+    ORACLE_SURFACE_BASELINES,
     SolverSettings,
     WeightMethod,
+    attribution_methods,
     ground_truth_method,
-    learned_energy,
     learned_method,
 )
 from pipelines.evaluation.protocol import EvalConfig, evaluate
-from pipelines.evaluation.tables import markdown_table, write_tables
-from pipelines.inference.predict import load_model
+from pipelines.evaluation.tables import group_methods, markdown_table, write_tables
+from pipelines.inference.assemble import RULES
+from pipelines.inference.predict import (
+    inference_settings,
+    learned_energy,
+    load_model,
+    store_inference_settings,
+)
 from schemas.conventions import SPLITS, to_unit_sphere
 
 LEARNED = "learned"
@@ -38,27 +47,34 @@ def _require_file(path: Path, what: str) -> Path:
     return path
 
 
-def _methods(names: list[str] | None, checkpoint: Path | None, device: str,
-             settings: SolverSettings) -> dict[str, WeightMethod]:
+def _methods(args: argparse.Namespace, settings: SolverSettings) -> dict[str, WeightMethod]:
     """The methods to compare: by default the learned one (with a checkpoint) and every
-    baseline."""
+    baseline; then the opt-in oracle-surface reconstructions and attribution rows."""
+    names, checkpoint = args.methods, args.checkpoint
     known = [LEARNED, GROUND_TRUTH, *BASELINES]
     if names is None:
         names = ([LEARNED] if checkpoint else []) + list(BASELINES)
     unknown = [n for n in names if n not in known]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; choose from {known}")
-    if LEARNED in names and checkpoint is None:
-        raise ValueError("method 'learned' needs --checkpoint")
+    if (LEARNED in names or args.attribution) and checkpoint is None:
+        raise ValueError("method 'learned' and --attribution need --checkpoint")
     methods: dict[str, WeightMethod] = {}
     for name in names:
         if name == LEARNED:
-            methods[name] = learned_method(_require_file(checkpoint, "checkpoint"), device,
-                                           settings)
+            methods[name] = learned_method(_require_file(checkpoint, "checkpoint"),
+                                           args.device, settings)
         elif name == GROUND_TRUTH:
             methods[name] = ground_truth_method(settings)
         else:
             methods[name] = BASELINES[name](settings)
+    if args.oracle_surface:
+        methods.update({name: make(settings) for name, make in
+                        ORACLE_SURFACE_BASELINES.items()
+                        if name.split("@")[0] in names or args.methods is None})
+    if args.attribution:
+        methods.update(attribution_methods(_require_file(checkpoint, "checkpoint"),
+                                           args.device, settings))
     return methods
 
 
@@ -68,13 +84,13 @@ def _evaluate(args: argparse.Namespace) -> int:
                         seed=args.seed, max_shapes=args.max_shapes, split=args.split,
                         displacement=args.displacement, detail_shapes=args.figures,
                         solver=settings)
-    methods = _methods(args.methods, args.checkpoint, args.device, settings)
+    methods = _methods(args, settings)
     start = time.perf_counter()
     result = evaluate(args.shards, methods, config, progress=not args.quiet)
     seconds = time.perf_counter() - start
     paths = write_tables(result, args.out)
     figures = write_figures(result, args.out / "figures")
-    print(markdown_table(result))
+    print(markdown_table(result, group_methods(result, MAIN)))
     print(f"{len(result.shapes)} shapes, {len(methods)} methods in {seconds:.1f} s; "
           f"{len(result.failures)} failures; report: {paths['report.md']} "
           f"({len(figures)} figures in {args.out / 'figures'})")
@@ -102,7 +118,8 @@ def _deform(args: argparse.Namespace) -> int:
         raise ValueError(f"{len(handles)} handles but only {len(points)} points")
     model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
     settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
-    A = learned_energy(model, to_unit_sphere(points)[0], settings.eps)
+    A = learned_energy(model, to_unit_sphere(points)[0], inference_settings(args.checkpoint),
+                       settings.eps)
     weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
     if targets.ndim == 3:
         deformed = deform_affine(points, weights, targets)
@@ -149,6 +166,13 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
                         f"{GROUND_TRUTH} (a sanity row, zero error), or baselines "
                         f"{', '.join(BASELINES)}; default: {LEARNED} if a checkpoint is given, "
                         "and every baseline")
+    parser.add_argument("--oracle-surface", action="store_true",
+                        help="also run the reconstruction baselines on the exact input "
+                        "surface's vertices (an oracle setting, reported in its own table)")
+    parser.add_argument("--attribution", action="store_true",
+                        help="also report where the learned method's error comes from: "
+                        "ground-truth labels through the inference code, learned L with the "
+                        "true M^-1, true L with the learned M^-1 (needs --checkpoint)")
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="evaluate only the first N shapes of the split")
     parser.add_argument("--deformations", type=int, default=4,
@@ -167,6 +191,49 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", default="cpu", help="torch device of the network")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_evaluate)
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    config = EvalConfig(handle_counts=tuple(args.handles), deformations=1, seed=args.seed,
+                        max_shapes=args.max_shapes, split=args.split, detail_shapes=0,
+                        solver=settings)
+    checkpoint = _require_file(args.checkpoint, "checkpoint")
+    chosen, rows = calibrate(args.shards, checkpoint, config, args.rule, tuple(args.thresholds),
+                             args.device, progress=not args.quiet)
+    store_inference_settings(checkpoint, chosen, rows)
+    for row in rows:
+        print(f"threshold {row['threshold']:g}: Weight L1 {row['weight_l1']:.4g} on "
+              f"{row['shapes']} shapes, {row['failures']} failures")
+    print(f"stored in {checkpoint}: rule {chosen.rule}, edge threshold {chosen.edge_threshold:g}")
+    return 0
+
+
+def _add_calibrate(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "calibrate", help="choose the inference settings of a checkpoint on the validation split",
+        description="Evaluate the learned method with each edge-weight threshold on the "
+        "validation split (the benchmark's protocol, Weight L1 against the ground-truth "
+        "weights), and store the best in the checkpoint: evaluate and deform then use it.")
+    parser.add_argument("--shards", type=Path, required=True, help="DATA/supervision folder")
+    parser.add_argument("--checkpoint", type=Path, required=True,
+                        help="trained network (RUN/best.pt); rewritten with the settings")
+    parser.add_argument("--split", default="val", choices=[s for s in SPLITS if s != "test"],
+                        help="split to choose on (default val; never test)")
+    parser.add_argument("--thresholds", type=float, nargs="+", default=list(DEFAULT_THRESHOLDS),
+                        help="edge-weight thresholds to try (0: keep every pair)")
+    parser.add_argument("--rule", default="union", choices=RULES,
+                        help="assembly rule (union: keep a pair either point lists; mutual: "
+                        "only pairs both list, as the public code)")
+    parser.add_argument("--handles", type=int, nargs="+", default=[16],
+                        help="handle counts to average over (default 16)")
+    parser.add_argument("--max-shapes", type=int, default=None,
+                        help="use only the first N shapes of the split")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the handles")
+    _add_solver_options(parser)
+    parser.add_argument("--device", default="cpu", help="torch device of the network")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_calibrate)
 
 
 def _add_deform(commands: argparse._SubParsersAction) -> None:
@@ -199,6 +266,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Pop-Out Motion: learned shape Laplacians for 3D-aware deformation.")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_evaluate(commands)
+    _add_calibrate(commands)
     _add_deform(commands)
     return parser
 

@@ -3,7 +3,7 @@
 - the normalized frame: a shape's bounding-box centre at the origin, its farthest point at 1;
 - label scales: which per-row column each label is divided by (the schema metadata says so);
 - how L is stored: the upper triangle (diagonal included) in COO form;
-- split names and the deterministic split of a group;
+- split names and the deterministic split of a group; when body parts touch;
 - generators seeded by the job seed and a content key, never by order or worker.
 """
 
@@ -18,6 +18,9 @@ import scipy.sparse as sp
 from schemas.io import SchemaError
 
 SPLITS = ("train", "val", "test")
+# Body parts closer than this (metres, the characters' units) touch: `datagen characters`
+# records the gaps, the benchmark breaks its scores down by them.
+TOUCH_DISTANCE = 0.01
 SCALED_LABELS = ("L_knn", "inv_mass")
 
 

@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-TOUCH_DISTANCE = 0.01
+from schemas.conventions import TOUCH_DISTANCE
+
 REST_GAP = 0.04
 
 CONTACT_PAIRS: dict[str, tuple[tuple[str, str], ...]] = {

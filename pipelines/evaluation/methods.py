@@ -2,9 +2,8 @@
 
 A method's `prepare(shape)` does its per-shape work (predict or build an operator, reconstruct
 a surface...) and returns a solver from handle indices to weights [n, h] on the shape's points.
-Every method except the ground truth reads only `shape.points` (the reconstruction baselines
-also read the input surface's vertices as a surface sample): the ground truth is the one allowed
-to use the shape's tet-mesh L and masses.
+Every method of the main comparison reads only `shape.points`; the oracle-surface
+reconstructions and the attribution rows read more, say so in `given`, and are reported apart.
 """
 
 from __future__ import annotations
@@ -24,14 +23,28 @@ from pipelines.evaluation.baselines.reconstruction import reconstruct_tets
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
 from pipelines.evaluation.shapes import EvalShape, read_labels
 from pipelines.inference.assemble import assemble_laplacian, energy_matrix
-from pipelines.inference.predict import load_model, predict_pairs
+from pipelines.inference.predict import (
+    assemble_prediction,
+    inference_settings,
+    learned_energy,
+    load_model,
+    predict_pairs,
+)
+
+# Report groups: the fair comparison, the oracle-surface reconstructions, the error attribution.
+MAIN, ORACLE_SURFACE, ATTRIBUTION = "main", "oracle_surface", "attribution"
+POINTS = "the evaluated points"
 
 WeightSolver = Callable[[np.ndarray], np.ndarray]
 PointLaplacian = Callable[[np.ndarray], tuple[sparse.spmatrix, np.ndarray]]
 
 
 class WeightMethod(Protocol):
-    """Anything that turns a shape's points and handles into weights."""
+    """Anything that turns a shape's points and handles into weights, and says what of the
+    shape it reads (`given`) and which table of the report it belongs to (`group`)."""
+
+    given: str
+    group: str
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         """Per-shape work; returns handle indices [h] -> weights [n, h]."""
@@ -59,10 +72,16 @@ class SolverSettings:
 
 @dataclass(frozen=True)
 class EnergyMethod:
-    """A method that gives an energy matrix A for a shape; its weights are BBW on A."""
+    """A method that gives an energy matrix A for a shape; its weights are BBW on A.
+
+    `given` says, for the report, what the method reads of a shape; `group` which table it
+    belongs to (`MAIN`, `ORACLE_SURFACE` or `ATTRIBUTION`).
+    """
 
     energy: Callable[[EvalShape], sparse.csr_array]
     settings: SolverSettings = SolverSettings()
+    given: str = POINTS
+    group: str = MAIN
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         A = self.energy(shape)
@@ -73,18 +92,10 @@ class EnergyMethod:
 def ground_truth_method(settings: SolverSettings = SolverSettings()) -> EnergyMethod:
     """BBW on the shape's ground-truth A from its tet-mesh L and masses (the reference)."""
     return EnergyMethod(lambda shape: energy_matrix(shape.L, 1.0 / shape.mass, settings.eps),
-                        settings)
+                        settings, "the ground-truth tet-mesh L and masses", ATTRIBUTION)
 
 
-def learned_energy(model: torch.nn.Module, points: np.ndarray, eps: float
-                   ) -> sparse.csr_array:
-    """A = L M^-1 L + eps I from the network's L at KNN pairs and inverse masses."""
-    knn, L_pairs, inv_mass = predict_pairs(model, points)
-    L = assemble_laplacian(len(points), knn, L_pairs)
-    return energy_matrix(L, inv_mass, eps)
-
-
-def label_oracle_method(rule: str = "mutual",
+def label_oracle_method(rule: str = "union",
                         settings: SolverSettings = SolverSettings()) -> EnergyMethod:
     """BBW on the A that the inference code assembles from the shape's stored labels at its
     KNN pairs: a perfect network's score, the floor that the assembly rule sets."""
@@ -94,15 +105,52 @@ def label_oracle_method(rule: str = "mutual",
         L = assemble_laplacian(len(shape.points), labels.knn, labels.L, rule)
         return energy_matrix(L, labels.inv_mass, settings.eps)
 
-    return EnergyMethod(energy, settings)
+    return EnergyMethod(energy, settings, f"ground-truth labels at the KNN pairs ({rule} rule)",
+                        ATTRIBUTION)
 
 
 def learned_method(checkpoint: Path, device: str = "cpu",
                    settings: SolverSettings = SolverSettings()) -> EnergyMethod:
-    """BBW on the A the trained network predicts from the points alone."""
+    """BBW on the A the trained network predicts from the points alone, assembled with the
+    inference settings stored in the checkpoint."""
     model, _ = load_model(checkpoint, torch.device(device))
-    return EnergyMethod(lambda shape: learned_energy(model, shape.points, settings.eps),
-                        settings)
+    inference = inference_settings(checkpoint)
+    return EnergyMethod(lambda shape: learned_energy(model, shape.points, inference,
+                                                     settings.eps), settings)
+
+
+def attribution_methods(checkpoint: Path, device: str = "cpu",
+                        settings: SolverSettings = SolverSettings()
+                        ) -> dict[str, EnergyMethod]:
+    """Rows that say where the learned method's error comes from: the assembly's floor
+    (ground-truth labels), the learned L with the true M^-1, the true L with the learned M^-1.
+
+    "True" here is the stored label at the KNN pairs, assembled by the same rule as the learned
+    L, so each row changes one factor of A against the floor.
+    """
+    model, _ = load_model(checkpoint, torch.device(device))
+    inference = inference_settings(checkpoint)
+
+    def mixed(learned_L: bool) -> Callable[[EvalShape], sparse.csr_array]:
+        def energy(shape: EvalShape) -> sparse.csr_array:
+            labels = read_labels(shape.ref)
+            predicted = predict_pairs(model, shape.points)
+            if learned_L:
+                L = assemble_prediction(len(shape.points), predicted, inference)
+                inv_mass = labels.inv_mass
+            else:
+                L = assemble_laplacian(len(shape.points), labels.knn, labels.L, inference.rule)
+                inv_mass = predicted.inv_mass
+            return energy_matrix(L, inv_mass, settings.eps)
+        return energy
+
+    return {
+        "labels": label_oracle_method(inference.rule, settings),
+        "learned_L+true_M": EnergyMethod(mixed(True), settings,
+                                         "the points; the stored inverse masses", ATTRIBUTION),
+        "true_L+learned_M": EnergyMethod(mixed(False), settings,
+                                         "the points; the stored L labels", ATTRIBUTION),
+    }
 
 
 def laplacian_method(operator: PointLaplacian,
@@ -121,30 +169,46 @@ class ReconstructionMethod:
     """Surface reconstruction -> fTetWild -> tet operators -> BBW, weights carried back to the
     points (`baselines.reconstruction.reconstruct_tets`).
 
-    The reconstruction reads the shape's input surface vertices as an unoriented surface sample
-    (normals are estimated, as for a scanned point cloud): the evaluated points fill the volume,
-    and a surface reconstructor needs points on the surface. Reconstruction and
-    tetrahedralization run once per shape, in `prepare`; the solver only solves BBW.
+    The fair setting reconstructs from the evaluated points themselves, as the paper's
+    baselines do from the cloud the method is given. `oracle_surface` instead reconstructs from
+    the vertices of the exact input surface the ground truth was made from: an upper bound of
+    the reconstruction baselines, reported in its own table and never mixed with the fair one.
+    Reconstruction and tetrahedralization run once per shape, in `prepare`.
     """
 
     reconstruction: str
     settings: SolverSettings = SolverSettings()
+    oracle_surface: bool = False
+
+    @property
+    def given(self) -> str:
+        return "the exact input surface's vertices" if self.oracle_surface else POINTS
+
+    @property
+    def group(self) -> str:
+        return ORACLE_SURFACE if self.oracle_surface else MAIN
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
-        tets = reconstruct_tets(shape.points, shape.surface.vertices, self.reconstruction,
-                                self.settings.eps)
+        sample = shape.surface.vertices if self.oracle_surface else shape.points
+        tets = reconstruct_tets(shape.points, sample, self.reconstruction, self.settings.eps)
         return lambda handles: tets.weights(handles, self.settings.tol, self.settings.max_iter,
                                             self.settings.workers)
 
 
-def _reconstruction(name: str) -> Callable[[SolverSettings], WeightMethod]:
-    return lambda settings: ReconstructionMethod(name, settings)
+def _reconstruction(name: str, oracle_surface: bool = False
+                    ) -> Callable[[SolverSettings], WeightMethod]:
+    return lambda settings: ReconstructionMethod(name, settings, oracle_surface)
 
 
-# Baseline name -> factory of its method under shared solver settings.
+# Baseline name -> factory of its method under shared solver settings; every one reads only
+# the evaluated points.
 BASELINES: dict[str, Callable[[SolverSettings], WeightMethod]] = {
     "nmlap": lambda settings: laplacian_method(nmlap, settings),
     "pcd_laplace": lambda settings: laplacian_method(pcd_laplace, settings),
     "knn_graph": lambda settings: laplacian_method(knn_graph_laplacian, settings),
     **{name: _reconstruction(name) for name in RECONSTRUCTIONS},
+}
+# The oracle-surface reconstructions (opt-in, reported apart).
+ORACLE_SURFACE_BASELINES: dict[str, Callable[[SolverSettings], WeightMethod]] = {
+    f"{name}@surface": _reconstruction(name, oracle_surface=True) for name in RECONSTRUCTIONS
 }

@@ -24,7 +24,12 @@ from tqdm import tqdm
 from pipelines.data.index import index_shards
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
-from pipelines.evaluation.methods import SolverSettings, WeightMethod, ground_truth_method
+from pipelines.evaluation.methods import (
+    MAIN,
+    SolverSettings,
+    WeightMethod,
+    ground_truth_method,
+)
 from pipelines.evaluation.metrics import chamfer_distance, hausdorff_distance, weight_l1
 from pipelines.evaluation.shapes import (
     EvalShape,
@@ -34,7 +39,7 @@ from pipelines.evaluation.shapes import (
     other_poses,
     read_surface,
 )
-from schemas.conventions import keyed_rng
+from schemas.conventions import TOUCH_DISTANCE, keyed_rng
 
 METRICS = ("weight_l1", "chamfer", "hausdorff")
 # The method name of the reference weights in failures and pictures.
@@ -119,6 +124,8 @@ class EvalResult:
     config: EvalConfig
     methods: list[str]
     shapes: list[str]
+    given: dict[str, str] = field(default_factory=dict)
+    groups: dict[str, str] = field(default_factory=dict)
     records: list[dict] = field(default_factory=list)
     failures: list[dict] = field(default_factory=list)
     details: list[ShapeDetail] = field(default_factory=list)
@@ -168,6 +175,14 @@ def _failure(ref: RowRef, method: str, count: int, stage: str, exc: Exception,
             "message": str(exc).splitlines()[0] if str(exc) else "", "seconds": seconds}
 
 
+def _contact(ref: RowRef) -> str | None:
+    """"touching" when the shape's limbs touch (contact gap under 1 cm), else "apart"; None
+    for shapes without contact metadata."""
+    if ref.contact_gap is None:
+        return None
+    return "touching" if ref.contact_gap < TOUCH_DISTANCE else "apart"
+
+
 def _check_weights(weights: np.ndarray, n: int, h: int) -> np.ndarray:
     weights = np.asarray(weights, dtype=np.float64)
     if weights.shape != (n, h) or not np.all(np.isfinite(weights)):
@@ -206,9 +221,10 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
                 detail: ShapeDetail | None) -> None:
     """Weights, deformations and metrics of one method on one shape, or failure records."""
     ref, n = run.shape.ref, len(run.shape.points)
+    shape = run.shape.points_only() if method.group == MAIN else run.shape
     start = time.perf_counter()
     try:
-        solver = method.prepare(run.shape)
+        solver = method.prepare(shape)
     except Exception as exc:  # any error of a method on a shape is its failure, reported
         seconds = time.perf_counter() - start
         result.failures += [_failure(ref, name, c, "operator", exc, seconds)
@@ -230,6 +246,7 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
                                                strict=True)):
             result.records.append({
                 "sample_id": ref.sample_id, "mesh_id": ref.mesh_id, "method": name,
+                "pose_family": ref.pose_family, "contact": _contact(ref),
                 "handles": count, "deformation": d, "target": run.plan[d].label,
                 "weight_l1": l1, "chamfer": chamfer_distance(theirs, mine),
                 "hausdorff": hausdorff_distance(theirs, mine),
@@ -286,7 +303,9 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     too_small = [r.mesh_id for r in chosen if r.n_points <= max(config.handle_counts)]
     if too_small:
         raise ValueError(f"shapes with no more points than handles: {too_small[:5]}")
-    result = EvalResult(config, list(methods), [r.mesh_id for r in chosen])
+    result = EvalResult(config, list(methods), [r.mesh_id for r in chosen],
+                        {name: m.given for name, m in methods.items()},
+                        {name: m.group for name, m in methods.items()})
     surfaces = functools.lru_cache(maxsize=64)(read_surface)
     bar = tqdm(total=len(chosen) * (len(methods) + 1), disable=not progress, unit="step")
     for index, ref in enumerate(chosen):

@@ -40,13 +40,18 @@ class Surface:
 
 @dataclass(frozen=True)
 class EvalShape:
-    """One evaluated shape: its points, ground-truth L (full, symmetric) and mass diagonal."""
+    """One evaluated shape: its points, ground-truth L (full, symmetric) and mass diagonal,
+    input surface, and where its row lives. A points-only view holds nothing but the points."""
 
-    ref: RowRef
+    ref: RowRef | None
     points: np.ndarray
-    L: sparse.csr_array
-    mass: np.ndarray
-    surface: Surface
+    L: sparse.csr_array | None
+    mass: np.ndarray | None
+    surface: Surface | None
+
+    def points_only(self) -> EvalShape:
+        """The shape as the fair comparison's methods see it: its points and nothing else."""
+        return EvalShape(None, self.points, None, None, None)
 
 
 def _list_array(table: pa.Table, name: str, width: int = 1) -> np.ndarray:

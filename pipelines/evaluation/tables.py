@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import csv
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from pipelines.evaluation.methods import ATTRIBUTION, MAIN, ORACLE_SURFACE
 from pipelines.evaluation.protocol import METRICS, REFERENCE, EvalResult
 
 METRIC_TITLES = {
@@ -16,8 +18,14 @@ METRIC_TITLES = {
     "chamfer": "Chamfer",
     "hausdorff": "Hausdorff",
 }
-PER_SHAPE_FIELDS = ["sample_id", "mesh_id", "method", "handles", "deformations", *METRICS,
-                    "seconds", "operator_seconds", "weights_seconds"]
+PER_SHAPE_FIELDS = ["sample_id", "mesh_id", "method", "pose_family", "contact", "handles",
+                    "deformations", *METRICS, "seconds", "operator_seconds", "weights_seconds"]
+GROUP_TITLES = {
+    MAIN: "Main comparison: every method reads only the evaluated points",
+    ORACLE_SURFACE: "Oracle surface: reconstructions from the exact input surface (not a fair "
+                    "comparison; an upper bound of the reconstruction baselines)",
+    ATTRIBUTION: "Error attribution: where the learned method's error comes from",
+}
 FAILURE_FIELDS = ["sample_id", "mesh_id", "method", "handles", "stage", "error", "message",
                   "seconds"]
 
@@ -53,7 +61,8 @@ def per_shape_rows(result: EvalResult) -> list[dict]:
     rows = []
     for records in groups.values():
         first = records[0]
-        row = {key: first[key] for key in ("sample_id", "mesh_id", "method", "handles")}
+        row = {key: first.get(key) for key in ("sample_id", "mesh_id", "method", "pose_family",
+                                                "contact", "handles")}
         row["deformations"] = len(records)
         for key in (*METRICS, "seconds", "operator_seconds", "weights_seconds"):
             row[key] = float(np.mean([r[key] for r in records]))
@@ -61,13 +70,14 @@ def per_shape_rows(result: EvalResult) -> list[dict]:
     return rows
 
 
-def table_rows(result: EvalResult) -> list[dict]:
-    """One row per method: for each handle count, the mean of each metric over shapes, the
-    shapes scored, the failures and the mean time."""
-    shapes = per_shape_rows(result)
+def table_rows(result: EvalResult, methods: list[str] | None = None,
+               where: Callable[[dict], bool] | None = None) -> list[dict]:
+    """One row per method (all, or `methods`): for each handle count, the mean of each metric
+    over shapes (those `where` keeps), the shapes scored, the failures and the mean time."""
+    shapes = [r for r in per_shape_rows(result) if where is None or where(r)]
     failures = {(f["method"], f["handles"], f["sample_id"]) for f in result.failures}
     rows = []
-    for method in result.methods:
+    for method in methods if methods is not None else result.methods:
         row: dict = {"method": method}
         for count in result.config.handle_counts:
             mine = [r for r in shapes if r["method"] == method and r["handles"] == count]
@@ -81,11 +91,16 @@ def table_rows(result: EvalResult) -> list[dict]:
     return rows
 
 
+def group_methods(result: EvalResult, group: str) -> list[str]:
+    """The methods of one report group, in the order they were run."""
+    return [m for m in result.methods if result.groups.get(m, MAIN) == group]
+
+
 def _number(value: float) -> str:
     return "n/a" if np.isnan(value) else f"{value:.4g}"
 
 
-def markdown_table(result: EvalResult) -> str:
+def markdown_table(result: EvalResult, methods: list[str] | None = None) -> str:
     """Table 1 in Markdown: methods as rows; each metric, then failures and time, per count."""
     counts = result.config.handle_counts
     header = ["Method"]
@@ -93,13 +108,48 @@ def markdown_table(result: EvalResult) -> str:
         header += [f"{METRIC_TITLES[key]} h={c}" for c in counts]
     header += [f"Failures h={c}" for c in counts] + [f"Time (s) h={c}" for c in counts]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    for row in table_rows(result):
+    for row in table_rows(result, methods):
         cells = [row["method"]]
         for key in METRICS:
             cells += [_number(row[f"{key}_{c}"]) for c in counts]
         cells += [str(row[f"failures_{c}"]) for c in counts]
         cells += [_number(row[f"seconds_{c}"]) for c in counts]
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def breakdown_rows(result: EvalResult, methods: list[str]) -> list[dict]:
+    """Weight L1 per method, handle count and subset of shapes: each pose family, and shapes
+    whose limbs touch against those where they are apart (where characters metadata says)."""
+    rows = []
+    shapes = per_shape_rows(result)
+    subsets = [("pose_family", v) for v in sorted({r["pose_family"] for r in shapes} - {None})]
+    subsets += [("contact", v) for v in sorted({r["contact"] for r in shapes} - {None})]
+    for key, value in subsets:
+        for row in table_rows(result, methods, lambda r, k=key, v=value: r[k] == v):
+            rows.append({"subset": f"{key}={value}", "method": row["method"],
+                         **{f"weight_l1_{c}": row[f"weight_l1_{c}"]
+                            for c in result.config.handle_counts},
+                         **{f"shapes_{c}": row[f"shapes_{c}"]
+                            for c in result.config.handle_counts}})
+    return rows
+
+
+def _breakdown_markdown(result: EvalResult, rows: list[dict]) -> str:
+    counts = result.config.handle_counts
+    header = ["Shapes", "Method", *(f"Weight L1 (x100) h={c}" for c in counts),
+              *(f"Shapes h={c}" for c in counts)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for row in rows:
+        lines.append("| " + " | ".join([row["subset"], row["method"],
+                                        *(_number(row[f"weight_l1_{c}"]) for c in counts),
+                                        *(str(row[f"shapes_{c}"]) for c in counts)]) + " |")
+    return "\n".join(lines)
+
+
+def _given(result: EvalResult) -> str:
+    lines = ["## What each method was given", ""]
+    lines += [f"- **{m}**: {result.given.get(m, 'the evaluated points')}" for m in result.methods]
     return "\n".join(lines)
 
 
@@ -132,16 +182,32 @@ def _write_csv(path: Path, rows: list[dict], fields: list[str]) -> None:
 
 
 def write_tables(result: EvalResult, out: Path) -> dict[str, Path]:
-    """Write report.md, table.csv, per_shape.csv and failures.csv under `out`; returns them
-    by name."""
+    """Write report.md, table.csv (the main comparison), per_shape.csv, failures.csv, and
+    where there are such rows oracle_surface.csv, attribution.csv and breakdown.csv, under
+    `out`; returns them by name."""
     out.mkdir(parents=True, exist_ok=True)
-    paths = {name: out / name for name in
-             ("report.md", "table.csv", "per_shape.csv", "failures.csv")}
-    report = ["# Deformation benchmark", "", markdown_table(result), "", _settings(result), "",
-              DEFINITIONS]
+    names = ["report.md", "table.csv", "per_shape.csv", "failures.csv"]
+    report = ["# Deformation benchmark", ""]
+    tables = {}
+    for group, csv_name in ((MAIN, "table.csv"), (ORACLE_SURFACE, "oracle_surface.csv"),
+                            (ATTRIBUTION, "attribution.csv")):
+        methods = group_methods(result, group)
+        if methods or group == MAIN:
+            report += [f"## {GROUP_TITLES[group]}", "", markdown_table(result, methods), ""]
+            tables[csv_name] = table_rows(result, methods)
+            names += [] if csv_name in names else [csv_name]
+    breakdown = breakdown_rows(result, group_methods(result, MAIN))
+    if breakdown:
+        report += ["## Weight L1 by pose family and contact (main comparison)", "",
+                   _breakdown_markdown(result, breakdown), ""]
+        names.append("breakdown.csv")
+    paths = {name: out / name for name in names}
+    report += [_given(result), "", _settings(result), "", DEFINITIONS]
     paths["report.md"].write_text("\n".join(report))
-    rows = table_rows(result)
-    _write_csv(paths["table.csv"], rows, list(rows[0]) if rows else ["method"])
+    for csv_name, rows in tables.items():
+        _write_csv(paths[csv_name], rows, list(rows[0]) if rows else ["method"])
+    if breakdown:
+        _write_csv(paths["breakdown.csv"], breakdown, list(breakdown[0]))
     _write_csv(paths["per_shape.csv"], per_shape_rows(result), PER_SHAPE_FIELDS)
     _write_csv(paths["failures.csv"], result.failures, FAILURE_FIELDS)
     return paths

@@ -7,13 +7,17 @@ is scaled, so these units serve BBW as they are.
 from __future__ import annotations
 
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
 import torch
 
-from datagen.geometry.pairs import knn_pairs
-from pipelines.laplacian.checkpoints import load_checkpoint
+from datagen.geometry import knn_pairs
+from pipelines.inference.assemble import RULES, assemble_laplacian, energy_matrix
+from pipelines.laplacian.checkpoints import load_checkpoint, save_checkpoint
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 
 
@@ -31,11 +35,52 @@ def load_model(checkpoint: Path, device: torch.device | str = "cpu") -> tuple[La
     return model.to(device).eval(), config
 
 
+class PairPrediction(NamedTuple):
+    """The network's output for one point cloud: KNN pairs [n, k] int64, L at them [n, k],
+    the edge weights alpha at them [n, k] (None for a model without alpha), inverse masses [n]."""
+
+    knn: np.ndarray
+    L: np.ndarray
+    W: np.ndarray | None
+    inv_mass: np.ndarray
+
+
+@dataclass(frozen=True)
+class InferenceSettings:
+    """How predicted pairs become L (see `assemble_laplacian`); chosen on the validation split
+    by `popout calibrate` and stored in the checkpoint under "inference"."""
+
+    rule: str = "union"
+    edge_threshold: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.rule not in RULES:
+            raise ValueError(f"rule must be one of {RULES}, got {self.rule!r}")
+        if not 0.0 <= self.edge_threshold < 1.0:
+            raise ValueError("the edge threshold must lie in [0, 1)")
+
+
+def inference_settings(checkpoint: Path) -> InferenceSettings:
+    """The checkpoint's stored inference settings (the defaults if it has none)."""
+    stored = load_checkpoint(checkpoint).get("inference")
+    return InferenceSettings(**json.loads(stored)) if stored else InferenceSettings()
+
+
+def store_inference_settings(checkpoint: Path, settings: InferenceSettings,
+                             calibration: list[dict] | None = None) -> None:
+    """Write `settings` (and the table they were chosen from) into the checkpoint, atomically."""
+    state = load_checkpoint(checkpoint)
+    state["inference"] = json.dumps(asdict(settings), sort_keys=True)
+    if calibration is not None:
+        state["calibration"] = json.dumps(calibration)
+    save_checkpoint(checkpoint, state)
+
+
 @torch.no_grad()
-def predict_pairs(
-    model: LaplacianNet, points: np.ndarray, k: int | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Predict L at each point's k nearest neighbours and every inverse mass.
+def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None
+                  ) -> PairPrediction:
+    """Predict L and the edge weight at each point's k nearest neighbours, and every inverse
+    mass.
 
     Parameters
     ----------
@@ -47,10 +92,7 @@ def predict_pairs(
     k
         Pairs per point; the model's `k_pairs` (its training KNN size) when None.
 
-    Returns
-    -------
-    knn : [n, k] int64, L_pairs : [n, k] float32 (L at (i, knn[i, s]); exactly equal for
-    (i, j) and (j, i) when both are listed), inv_mass : [n] float32.
+    L at (i, knn[i, s]) is exactly equal for (i, j) and (j, i) when both are listed.
     """
     points = np.asarray(points, dtype=np.float32)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -61,6 +103,23 @@ def predict_pairs(
     xyz = torch.from_numpy(points).to(device)
     offsets = torch.tensor([0, len(points)], device=device)
     rows = torch.arange(len(points), device=device)
-    prediction = model(xyz, offsets, rows, torch.from_numpy(knn).to(device))
-    return (knn, prediction.L.cpu().numpy().astype(np.float32),
-            prediction.inv_mass.cpu().numpy().astype(np.float32))
+    out = model(xyz, offsets, rows, torch.from_numpy(knn).to(device))
+    W = None if out.W is None else out.W.cpu().numpy().astype(np.float32)
+    return PairPrediction(knn, out.L.cpu().numpy().astype(np.float32), W,
+                          out.inv_mass.cpu().numpy().astype(np.float32))
+
+
+def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceSettings
+                        ) -> sp.csr_matrix:
+    """The sparse L of a prediction under the inference settings."""
+    threshold = settings.edge_threshold if prediction.W is not None else 0.0
+    return assemble_laplacian(n, prediction.knn, prediction.L, settings.rule, prediction.W,
+                              threshold)
+
+
+def learned_energy(model: LaplacianNet, points: np.ndarray, settings: InferenceSettings,
+                   eps: float) -> sp.csr_matrix:
+    """A = L M^-1 L + eps I from the network's prediction for normalized points."""
+    prediction = predict_pairs(model, points)
+    return energy_matrix(assemble_prediction(len(points), prediction, settings),
+                         prediction.inv_mass, eps)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +20,9 @@ from pipelines.cli import main as popout
 from pipelines.data.index import index_shards
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
+    ATTRIBUTION,
     BASELINES,
+    MAIN,
     EnergyMethod,
     SolverSettings,
     ground_truth_method,
@@ -28,6 +31,7 @@ from pipelines.evaluation.methods import (
 from pipelines.evaluation.protocol import EvalConfig, correspondence_targets, evaluate
 from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
+from pipelines.inference.predict import InferenceSettings, inference_settings
 from pipelines.training.cli import main as train
 from tests.conftest import run_datagen
 from tests.fixtures.pictures import pixels, saturated
@@ -125,22 +129,47 @@ def test_methods_are_tabled(supervision_dir: Path, tmp_path: Path) -> None:
     assert all(r["weight_l1"] > 0 and r["hausdorff"] >= r["chamfer"] > 0 for r in baseline)
 
     paths = write_tables(result, tmp_path)
-    lines = paths["report.md"].read_text().splitlines()
-    header = next(line for line in lines if line.startswith("| Method"))
-    assert header.split(" | ")[1:4] == ["Weight L1 (x100) h=8", "Weight L1 (x100) h=16",
-                                         "Chamfer h=8"]
-    table_lines = lines[lines.index(header) + 2: lines.index(header) + 4]
-    assert [line.split(" | ")[0] for line in table_lines] == ["| oracle", f"| {BASELINE}"]
-    assert "**Hausdorff**" in paths["report.md"].read_text()
+    report = paths["report.md"].read_text()
+    lines = report.splitlines()
+    headers = [i for i, line in enumerate(lines) if line.startswith("| Method")]
+    assert len(headers) == 2  # the main comparison, then the attribution rows
+    assert lines[headers[0]].split(" | ")[1:4] == ["Weight L1 (x100) h=8",
+                                                   "Weight L1 (x100) h=16", "Chamfer h=8"]
+    assert lines[headers[0] + 2].split(" | ")[0] == f"| {BASELINE}"
+    assert lines[headers[1] + 2].split(" | ")[0] == "| oracle"
+    assert "**Hausdorff**" in report
+    assert f"- **{BASELINE}**: the evaluated points" in report
+    assert "- **oracle**: ground-truth labels at the KNN pairs (union rule)" in report
     with paths["table.csv"].open() as handle:
         table = list(csv.DictReader(handle))
-    assert [row["method"] for row in table] == ["oracle", BASELINE]
+    assert [row["method"] for row in table] == [BASELINE]
     assert {"weight_l1_8", "chamfer_16", "hausdorff_16", "failures_8", "seconds_16",
             "shapes_8"} <= set(table[0])
+    with paths["attribution.csv"].open() as handle:
+        assert [row["method"] for row in csv.DictReader(handle)] == ["oracle"]
     with paths["per_shape.csv"].open() as handle:
         per_shape = list(csv.DictReader(handle))
     assert len(per_shape) == len(test_rows) * 2 * 2
     assert {row["deformations"] for row in per_shape} == {"2"}
+
+
+def test_main_methods_see_only_the_points(supervision_dir: Path) -> None:
+    seen: dict[str, EvalShape] = {}
+
+    def spy(group: str) -> EnergyMethod:
+        def energy(shape: EvalShape) -> sparse.csr_array:
+            seen[group] = shape
+            return ground_truth_method().energy(load_shape(next(iter(index_shards(
+                supervision_dir, "test").refs))))
+        return EnergyMethod(energy, group=group)
+
+    methods = {"main": spy(MAIN), "oracle": spy(ATTRIBUTION)}
+    evaluate(supervision_dir, methods, EvalConfig(handle_counts=(8,), deformations=1),
+             progress=False)
+    main = seen[MAIN]
+    assert main.points is not None and len(main.points) > 8
+    assert main.L is None and main.mass is None and main.surface is None and main.ref is None
+    assert seen[ATTRIBUTION].surface is not None and seen[ATTRIBUTION].L is not None
 
 
 def test_failing_method_is_counted(supervision_dir: Path, tmp_path: Path) -> None:
@@ -202,19 +231,49 @@ def test_popout_evaluate_end_to_end(supervision_dir: Path, checkpoint: Path,
     out = tmp_path / "report"
     assert popout(["evaluate", "--shards", str(supervision_dir), "--checkpoint",
                    str(checkpoint), "--handles", "8", "--methods", "learned", BASELINE,
-                   "--deformations", "2", "--out", str(out), "--quiet"]) == 0
-    for name in ("report.md", "table.csv", "per_shape.csv", "failures.csv"):
+                   "poisson", "--oracle-surface", "--attribution", "--deformations", "2",
+                   "--out", str(out), "--quiet"]) == 0
+    for name in ("report.md", "table.csv", "per_shape.csv", "failures.csv",
+                 "oracle_surface.csv", "attribution.csv"):
         assert (out / name).is_file()
     assert sorted(p.suffix for p in (out / "figures").iterdir()) == [".png", ".png"]
-    with (out / "table.csv").open() as handle:
-        assert [row["method"] for row in csv.DictReader(handle)] == ["learned", BASELINE]
+
+    def methods(name: str) -> list[str]:
+        with (out / name).open() as handle:
+            return [row["method"] for row in csv.DictReader(handle)]
+
+    assert methods("table.csv") == ["learned", BASELINE, "poisson"]
+    assert methods("oracle_surface.csv") == ["poisson@surface"]
+    assert methods("attribution.csv") == ["labels", "learned_L+true_M", "true_L+learned_M"]
+    report = (out / "report.md").read_text()
+    assert "- **poisson@surface**: the exact input surface's vertices" in report
+
+
+def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
+        supervision_dir: Path, checkpoint: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    calibrated = tmp_path / "best.pt"
+    shutil.copy(checkpoint, calibrated)
+    assert inference_settings(calibrated) == InferenceSettings()
+    assert popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint",
+                   str(calibrated), "--handles", "8", "--thresholds", "0", "0.5",
+                   "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "threshold 0: Weight L1" in printed and "threshold 0.5: Weight L1" in printed
+    chosen = inference_settings(calibrated)
+    assert chosen.rule == "union" and chosen.edge_threshold in (0.0, 0.5)
+    assert f"edge threshold {chosen.edge_threshold:g}" in printed
+    with pytest.raises(SystemExit):  # argparse refuses the test split
+        popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint", str(calibrated),
+                "--split", "test"])
 
 
 def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     base = ["evaluate", "--shards", str(supervision_dir), "--out", str(tmp_path / "r")]
     cases = [
-        (base + ["--methods", "learned"], "method 'learned' needs --checkpoint"),
+        (base + ["--methods", "learned"], "method 'learned' and --attribution need"),
+        (base + ["--attribution"], "method 'learned' and --attribution need"),
         (base + ["--methods", "nope"], "unknown methods ['nope']"),
         (base + ["--max-shapes", "0"], "--max-shapes must be at least 1"),
         (base + ["--bbw-workers", "0"], "--bbw-workers must be at least 1"),

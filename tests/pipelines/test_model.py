@@ -66,7 +66,7 @@ def _numpy_fps(points: np.ndarray, m: int) -> list[int]:
 def test_l_is_exactly_symmetric_on_mutual_knn_pairs(shapes):
     points = shapes[0]
     model = _trained_a_little(TINY, points)
-    knn_idx, L, inv_mass = predict_pairs(model, points)
+    knn_idx, L, _, inv_mass = predict_pairs(model, points)
     slot = {(i, int(j)): s for i in range(len(points)) for s, j in enumerate(knn_idx[i])}
     mutual = [(i, j, s, slot[(j, i)]) for (i, j), s in slot.items() if (j, i) in slot]
     assert len(mutual) > len(points)
@@ -149,7 +149,7 @@ def test_no_alpha_ablation_has_no_edge_weight_and_no_w_term(shapes):
     points = shapes[0]
     model = LaplacianNet(dataclasses.replace(TINY, use_alpha=False)).eval()
     assert model.alpha is None
-    knn_idx, L, _ = predict_pairs(model, points)
+    knn_idx, L, _, _ = predict_pairs(model, points)
     assert L.shape == knn_idx.shape == (len(points), 32)
     prediction = model(torch.from_numpy(points), torch.tensor([0, len(points)]),
                        torch.arange(4), torch.from_numpy(knn_idx[:4]))
