@@ -2,7 +2,8 @@
 
 Both solve the same per-handle QPs (A = L M^-1 L, cotangent L, barycentric M) in the same run,
 so the ratio is meaningful on a shared, noisy machine. Prints the times (ours in one process and
-with the default worker processes, one per CPU) and ratios, the largest difference of the
+with the default worker processes, one per CPU, whose time includes starting the forkserver
+they come from) and ratios, the largest difference of the
 row-normalized weights, libigl's own largest bound violation (a check that its active set
 converged), and our interior-point steps per handle. With
 --tight-reference it also compares both against Clarabel run to a 1e-12 gap (slow), since
@@ -14,6 +15,7 @@ igl.bbw is not exact on sliver-rich meshes.
 
 fTetWild's meshes differ from run to run, and igl.bbw's time with them (8.8 to 21 s on the
 body): --mesh-cache keeps the first run's meshes so later runs compare code on the same ones.
+BBW.md beside this file records the measurements behind the solver's design.
 """
 
 from __future__ import annotations
