@@ -3,6 +3,11 @@ mesh: libigl's igl.bbw (active set) and Clarabel (interior point, tight toleranc
 
 from __future__ import annotations
 
+import json
+import sys
+import types
+from pathlib import Path
+
 import igl
 import numpy as np
 import pytest
@@ -16,6 +21,7 @@ from pipelines.deform.bbw import (
     solve_bbw,
 )
 from pipelines.deform.bbw_support import cleaned_gradient, grown, under_a_lobe, wants_weight
+from pipelines.deform.bbw_workers import _preloaded
 from pipelines.deform.handles import farthest_point_handles
 from pipelines.deform.shifted_cholesky import ShiftedCholesky
 from tests.benchmarks.bench_bbw import tight_reference
@@ -138,6 +144,15 @@ def test_worker_processes_give_the_same_weights(problem) -> None:
     parallel = solve_bbw(A, handles, workers=3)
     np.testing.assert_array_equal(parallel.weights, serial.weights)
     np.testing.assert_array_equal(parallel.iterations, serial.iterations)
+
+
+def test_workers_preload_what_the_callers_main_script_imported(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # A forkserver worker runs the caller's main script again; its imports must be preloaded.
+    script = types.ModuleType("__main__")
+    script.json, script.Path = json, Path
+    monkeypatch.setitem(sys.modules, "__main__", script)
+    assert _preloaded() == ["json", "pathlib", "pipelines.deform.bbw_workers"]
 
 
 def test_rejects_bad_inputs(problem) -> None:
