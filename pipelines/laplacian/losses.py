@@ -1,5 +1,5 @@
 """The training objective (paper Eq. 6): L1 on L over the sampled pairs, lambda_w times L1 on
-the edge weight W, lambda_m times L1 on the inverse mass.
+the edge weight W, lambda_m times L1 on the inverse mass (on log M^-1 for the log mass head).
 
 The public code used squared errors instead; `kind="mse"` keeps that as an option.
 """
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import torch
 from torch import Tensor
 from torch.nn import functional
 
@@ -35,17 +36,33 @@ def _error(kind: str, prediction: Tensor, target: Tensor) -> Tensor:
     return functional.mse_loss(prediction, target)
 
 
+def centred_log_error(log_prediction: Tensor, target: Tensor, offsets: Tensor) -> Tensor:
+    """Mean |(q_i - median_s q) - (log t_i - median_s log t)| over points i, medians taken per
+    shape s: an L1 loss on log M^-1 blind to a per-shape constant, which BBW never sees."""
+    log_target = torch.log(target.clamp_min(1e-12))
+    errors = []
+    for start, stop in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True):
+        q, t = log_prediction[start:stop], log_target[start:stop]
+        errors.append(((q - q.median()) - (t - t.median())).abs())
+    return torch.cat(errors).mean()
+
+
 def laplacian_loss(
-    prediction: Prediction, L: Tensor, W: Tensor, inv_mass: Tensor, weights: LossWeights
+    prediction: Prediction, L: Tensor, W: Tensor, inv_mass: Tensor, weights: LossWeights,
+    offsets: Tensor | None = None,
 ) -> dict[str, Tensor]:
     """The weighted total and its three terms, each a mean over the batch's pairs or points.
 
-    Without an alpha head (the "no alpha" ablation) there is no W prediction and no W term.
+    Without an alpha head (the "no alpha" ablation) there is no W prediction and no W term. A
+    log mass head's term is `centred_log_error`, which needs the batch's shape `offsets`.
     """
-    terms = {
-        "loss_L": _error(weights.kind, prediction.L, L),
-        "loss_M": _error(weights.kind, prediction.inv_mass, inv_mass),
-    }
+    if prediction.log_inv_mass is not None:
+        if offsets is None:
+            raise ValueError("the log mass head's loss needs the batch's shape offsets")
+        loss_M = centred_log_error(prediction.log_inv_mass, inv_mass, offsets)
+    else:
+        loss_M = _error(weights.kind, prediction.inv_mass, inv_mass)
+    terms = {"loss_L": _error(weights.kind, prediction.L, L), "loss_M": loss_M}
     total = terms["loss_L"] + weights.lambda_m * terms["loss_M"]
     if prediction.W is not None:
         terms["loss_W"] = _error(weights.kind, prediction.W, W)

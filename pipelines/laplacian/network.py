@@ -24,6 +24,8 @@ from schemas.options import option
 # "ad_em": gamma1 = absolute difference (AD), gamma2 = element-wise multiplication (EM), the
 # paper's choice; "em_only" / "ad_only": one symmetric function, EM or AD, for both parts.
 PAIR_FEATURES = ("ad_em", "em_only", "ad_only")
+# The inverse-mass head: "log" (this project's default) or "sigmoid" (the paper's).
+MASS_HEADS = ("log", "sigmoid")
 
 
 @dataclass(frozen=True)
@@ -43,8 +45,13 @@ class ModelConfig:
         One of PAIR_FEATURES.
     use_alpha
         False is the "no alpha" ablation: L_ij = phi(g) with no edge weight and no W loss.
+    mass_head
+        One of MASS_HEADS. Normalized M^-1 is heavy-tailed (median 0.1-0.17, 99th percentile
+        11-15, max up to 100 on fTetWild bodies): an L1 loss on the linear scale pulls a
+        bounded head to the median. "log" predicts log M^-1, trained with an L1 loss that
+        ignores a per-shape constant (BBW does not see the scale), and exponentiates.
     inv_mass_range
-        omega's sigmoid is scaled to (0, inv_mass_range): normalized inverse masses (divided by
+        The sigmoid head is scaled to (0, inv_mass_range): normalized inverse masses (divided by
         the shape's mean) exceed 1 at small boundary cells, beyond a bare sigmoid's reach.
     k_pairs
         KNN pairs per point that the network is trained and queried on.
@@ -66,8 +73,11 @@ class ModelConfig:
         "element-wise product / absolute difference for both", choices=PAIR_FEATURES))
     use_alpha: bool = field(default=True, metadata=option(
         "ablation: L_ij = phi(g) without the edge weight alpha", flag="--no-alpha"))
+    mass_head: str = field(default="log", metadata=option(
+        "log: omega predicts log M^-1 up to a per-shape constant (spans the five orders of "
+        "magnitude of fTetWild masses); sigmoid: the paper's bounded head", choices=MASS_HEADS))
     inv_mass_range: float = field(default=16.0, metadata=option(
-        "upper bound of predicted M^-1"))
+        "upper bound of predicted M^-1 (sigmoid mass head only)"))
     k_pairs: int = field(default=32, metadata=option(
         "KNN pairs per point (must match the shards)"))
 
@@ -75,6 +85,8 @@ class ModelConfig:
         if self.pair_feature not in PAIR_FEATURES:
             raise ValueError(f"pair_feature must be one of {PAIR_FEATURES}, "
                              f"got {self.pair_feature!r}")
+        if self.mass_head not in MASS_HEADS:
+            raise ValueError(f"mass_head must be one of {MASS_HEADS}, got {self.mass_head!r}")
         if len(self.blocks) != len(self.channels):
             raise ValueError("blocks needs one entry per level of channels")
 
@@ -89,16 +101,19 @@ class ModelConfig:
         unknown = set(values) - known
         if unknown:
             raise ValueError(f"unknown model config fields: {sorted(unknown)}")
+        values = {"mass_head": "sigmoid", **values}  # checkpoints from before the log head
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
 
 
 class Prediction(NamedTuple):
     """Network outputs for a concatenated batch: L [R, k] and W [R, k] at the queried pairs
-    (W is None without alpha) and the inverse mass [N], all in normalized label units."""
+    (W is None without alpha) and the inverse mass [N], all in normalized label units; the log
+    mass head also gives log M^-1 [N] (defined up to a per-shape constant)."""
 
     L: Tensor
     W: Tensor | None
     inv_mass: Tensor
+    log_inv_mass: Tensor | None = None
 
 
 def mlp_head(c_in: int, widths: tuple[int, ...], dropout: float, slope: float,
@@ -154,9 +169,10 @@ class LaplacianNet(nn.Module):
         head = (config.head_widths, config.dropout, config.negative_slope)
         self.phi = mlp_head(width, *head, sigmoid=False)
         self.alpha = mlp_head(width, *head, sigmoid=True) if config.use_alpha else None
-        self.omega = mlp_head(width, *head, sigmoid=True)
-        # Start omega at the mean normalized inverse mass (1) rather than inv_mass_range / 2.
-        nn.init.constant_(self.omega[-2].bias, -math.log(config.inv_mass_range - 1.0))
+        self.omega = mlp_head(width, *head, sigmoid=config.mass_head == "sigmoid")
+        if config.mass_head == "sigmoid":
+            # Start at the mean normalized inverse mass (1) rather than inv_mass_range / 2.
+            nn.init.constant_(self.omega[-2].bias, -math.log(config.inv_mass_range - 1.0))
 
     def forward(
         self,
@@ -191,9 +207,12 @@ class LaplacianNet(nn.Module):
         if self.alpha is not None:
             weight = self.alpha(g).squeeze(1)
             value = value * weight
-        inv_mass = self.omega(torch.cat([points, features], dim=1)).squeeze(1)
+        omega = self.omega(torch.cat([points, features], dim=1)).squeeze(1)
+        if self.config.mass_head == "log":
+            return Prediction(L=value[slot], W=None if weight is None else weight[slot],
+                              inv_mass=torch.exp(omega), log_inv_mass=omega)
         return Prediction(
             L=value[slot],
             W=None if weight is None else weight[slot],
-            inv_mass=inv_mass * self.config.inv_mass_range,
+            inv_mass=omega * self.config.inv_mass_range,
         )

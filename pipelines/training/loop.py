@@ -143,7 +143,8 @@ def evaluate(model: LaplacianNet, loader: DataLoader, weights: LossWeights,
     for batch in loader:
         batch = batch.to(device)
         prediction = _forward(model, batch)
-        terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights)
+        terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights,
+                               batch.offsets)
         accuracy = _edge_accuracy(prediction.W, batch.W)
         if accuracy is not None:
             terms["edge_acc"] = accuracy
@@ -313,7 +314,8 @@ def _train_step(network: nn.Module, optimizer: torch.optim.Optimizer,
     """One optimizer step on a batch; returns its loss terms as floats."""
     network.train()
     prediction = _forward(network, batch)
-    terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights)
+    terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights,
+                           batch.offsets)
     optimizer.zero_grad(set_to_none=True)
     terms["loss"].backward()
     if grad_clip > 0:

@@ -1,0 +1,79 @@
+"""The training objective, and what the log mass head can fit that the paper's cannot."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from datagen.geometry import knn_pairs
+from pipelines.laplacian.losses import LossWeights, centred_log_error, laplacian_loss
+from pipelines.laplacian.network import LaplacianNet, ModelConfig
+
+SMALL = ModelConfig(channels=(16, 32), blocks=(1, 1), k_encoder=8, share=4, head_widths=(32, 32),
+                    dropout=0.0, k_pairs=8)
+
+
+def test_centred_log_error_ignores_a_constant_per_shape() -> None:
+    target = torch.tensor([0.01, 1.0, 100.0, 2.0, 4.0])
+    offsets = torch.tensor([0, 3, 5])
+    shifted = torch.log(target) + torch.tensor([5.0, 5.0, 5.0, -2.0, -2.0])
+    assert centred_log_error(shifted, target, offsets) == pytest.approx(0.0, abs=1e-6)
+    wrong = torch.log(target) + torch.tensor([0.0, 1.0, 0.0, 0.0, 0.0])
+    assert centred_log_error(wrong, target, offsets) > 0.1
+
+
+def _fit(config: ModelConfig, points: np.ndarray, target: np.ndarray, steps: int) -> np.ndarray:
+    """Train only on the mass term for `steps` Adam steps; the predicted M^-1 afterwards."""
+    torch.manual_seed(0)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny tensors: threads only contend
+    try:
+        return _train_mass(LaplacianNet(config), points, target, steps)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train_mass(model: LaplacianNet, points: np.ndarray, target: np.ndarray,
+                steps: int) -> np.ndarray:
+    config = model.config
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    xyz, goal = torch.from_numpy(points), torch.from_numpy(target)
+    offsets = torch.tensor([0, len(points)])
+    rows = torch.arange(len(points))
+    partners = torch.from_numpy(knn_pairs(points, config.k_pairs))
+    no_pairs = torch.zeros(len(points), config.k_pairs)
+    weights = LossWeights(lambda_w=0.0, lambda_m=1.0)
+    for _ in range(steps):
+        prediction = model(xyz, offsets, rows, partners)
+        loss = laplacian_loss(prediction, prediction.L.detach() + no_pairs, no_pairs, goal,
+                              weights, offsets)["loss_M"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    with torch.no_grad():
+        return model.eval()(xyz, offsets, rows, partners).inv_mass.numpy()
+
+
+def test_log_mass_head_recovers_a_heavy_tailed_target() -> None:
+    # M^-1 spanning five orders of magnitude (like fTetWild's masses), smooth in space, with
+    # its mean normalized to 1 as the shards store it.
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1, 1, size=(200, 3)).astype(np.float32)
+    target = np.exp(5.5 * points[:, 0]).astype(np.float32)
+    target /= target.mean()
+    assert target.max() / target.min() > 1e4
+
+    def log_error(predicted: np.ndarray) -> float:
+        # The relative error that matters for BBW: log ratios, up to one shape-wide constant.
+        ratio = np.log(predicted) - np.log(target)
+        return float(np.abs(ratio - np.median(ratio)).mean())
+
+    log_head = _fit(SMALL, points, target, steps=100)
+    sigmoid_head = _fit(dataclasses.replace(SMALL, mass_head="sigmoid"), points, target, 100)
+    # Measured: log head 0.12 (off by a factor of 1.12 on average), the paper's sigmoid head
+    # 0.96 (a factor of 2.6), in about 5 s on one thread.
+    assert log_error(log_head) < 0.3
+    assert log_error(sigmoid_head) > 3 * log_error(log_head)
