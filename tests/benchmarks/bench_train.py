@@ -68,7 +68,8 @@ def step_rate(stream: SupervisionStream, model: LaplacianNet, steps: int) -> tup
         levels = model.encoder.plan(batch.points, batch.offsets)
         planned = time.perf_counter()
         prediction = model(batch.points, batch.offsets, batch.rows, batch.partners, levels)
-        terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights)
+        terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights,
+                               batch.offsets)
         optimizer.zero_grad()
         terms["loss"].backward()
         optimizer.step()

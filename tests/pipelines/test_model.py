@@ -155,7 +155,8 @@ def test_no_alpha_ablation_has_no_edge_weight_and_no_w_term(shapes):
                        torch.arange(4), torch.from_numpy(knn_idx[:4]))
     assert prediction.W is None
     terms = laplacian_loss(prediction, torch.zeros(4, 32), torch.zeros(4, 32),
-                           torch.ones(len(points)), LossWeights())
+                           torch.ones(len(points)), LossWeights(),
+                           torch.tensor([0, len(points)]))
     assert "loss_W" not in terms
     torch.testing.assert_close(terms["loss"], terms["loss_L"] + terms["loss_M"])
 
