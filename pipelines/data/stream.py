@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +27,9 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
+from pipelines.data.augment import Augmentation, move, subset
 from pipelines.data.index import RowGroup, index_shards
+from pipelines.data.sample import Sample, full_L_values
 from pipelines.laplacian.pointtransformer import Level
 
 PAIR_SAMPLING = ("knn", "uniform")
@@ -40,22 +42,6 @@ FULL_L_COLUMNS = ["L_rows", "L_cols", "L_vals"]
 _ORDER, _BUFFER, _BATCH = 1, 2, 3
 
 Planner = Callable[[Tensor, Tensor], list[Level]]
-
-
-@dataclass
-class Sample:
-    """One shape with normalized labels: points [n, 3], knn [n, k], L and W at the KNN pairs,
-    inverse masses [n], and (for uniform pair sampling) the full upper-triangle L as sorted
-    keys i * n + j with values."""
-
-    sample_id: str
-    points: np.ndarray
-    knn: np.ndarray
-    L: np.ndarray
-    W: np.ndarray
-    inv_mass: np.ndarray
-    full_keys: np.ndarray | None = None
-    full_values: np.ndarray | None = None
 
 
 class _RowGroupColumns:
@@ -175,11 +161,7 @@ def _uniform_pairs(sample: Sample, rows: np.ndarray, k: int,
     n = len(sample.points)
     partners = rng.integers(0, n - 1, size=(len(rows), k))
     partners += partners >= rows[:, None]
-    low = np.minimum(rows[:, None], partners)
-    keys = low * n + np.maximum(rows[:, None], partners)
-    where = np.clip(np.searchsorted(sample.full_keys, keys), 0, len(sample.full_keys) - 1)
-    found = sample.full_keys[where] == keys
-    return partners, np.where(found, sample.full_values[where], 0.0).astype(np.float32)
+    return partners, full_L_values(sample, rows, partners)
 
 
 def collate(
@@ -188,15 +170,19 @@ def collate(
     pair_sampling: str = "knn",
     pair_rows: int | None = None,
     planner: Planner | None = None,
+    augment: Augmentation | None = None,
 ) -> Batch:
     """Concatenate shapes into a Batch.
 
-    `pair_rows` keeps the pairs of that many random points per shape (all when None), which
-    bounds the cost of the pair heads in training; every point still gets a mass label. The
-    encoder always sees the whole stored cloud: dropping points would change the neighbourhoods
-    it learns from, and labels exist only for the stored KNN pairs, so a subsampled cloud would
-    lose most of its pairs or need a recomputed, unlabeled KNN.
+    `augment` first replaces each shape by a random point subset with recomputed KNN pairs and
+    labels, rotated and scaled (see `pipelines.data.augment`). `pair_rows` then keeps the pairs
+    of that many random points per shape (all when None), which bounds the cost of the pair
+    heads in training; every point still gets a mass label, and the encoder sees every point.
     """
+    if augment is not None:
+        if augment.point_subset is not None:
+            samples = [subset(s, augment.point_subset, rng) for s in samples]
+        samples = [replace(s, points=move(s.points, augment, rng)) for s in samples]
     rows, partners, L, W, offset = [], [], [], [], 0
     for sample in samples:
         n, k = sample.knn.shape
@@ -265,6 +251,8 @@ class SupervisionStream(IterableDataset):
         (the few left over are dropped, different ones each epoch), as DDP needs.
     planner
         If given, workers compute the encoder's sampling plan for each batch.
+    augment
+        Training-time changes to every sample (see `collate`).
     """
 
     def __init__(
@@ -281,6 +269,7 @@ class SupervisionStream(IterableDataset):
         world_size: int = 1,
         equal_shares: bool = True,
         planner: Planner | None = None,
+        augment: Augmentation | None = None,
     ) -> None:
         super().__init__()
         if pair_sampling not in PAIR_SAMPLING:
@@ -292,9 +281,11 @@ class SupervisionStream(IterableDataset):
         self.shuffle, self.shuffle_buffer = shuffle, max(1, shuffle_buffer)
         self.pair_sampling, self.pair_rows = pair_sampling, pair_rows
         self.rank, self.world_size, self.equal_shares = rank, world_size, equal_shares
-        self.planner = planner
+        self.planner, self.augment = planner, augment
         self.columns = KNN_COLUMNS + list(set(self.index.scales.values()))
-        if pair_sampling == "uniform":
+        self.full_L = pair_sampling == "uniform" or (augment is not None
+                                                      and augment.needs_full_L)
+        if self.full_L:
             self.columns += FULL_L_COLUMNS
         self.epoch, self.skip = 0, 0
         if equal_shares and 0 < self.index.n_rows < world_size:
@@ -341,8 +332,9 @@ class SupervisionStream(IterableDataset):
         rows_per_group = self.index.n_rows / max(1, len(self.index.groups))
         cache = _RowGroupCache(self.index.groups, self.columns,
                                capacity=int(np.ceil(self.shuffle_buffer / rows_per_group)) + 2)
-        full_L = self.pair_sampling == "uniform"
         for b in range(self.skip + worker, len(batches), workers):
-            samples = [cache.get(g).sample(r, self.index.scales, full_L) for g, r in batches[b]]
+            samples = [cache.get(g).sample(r, self.index.scales, self.full_L)
+                       for g, r in batches[b]]
             rng = np.random.default_rng([_BATCH, self.seed, self.epoch, self.rank, b])
-            yield collate(samples, rng, self.pair_sampling, self.pair_rows, self.planner)
+            yield collate(samples, rng, self.pair_sampling, self.pair_rows, self.planner,
+                          self.augment)

@@ -26,6 +26,11 @@ class JsonConfig(Protocol):
         """The config as a JSON string."""
         ...
 
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> JsonConfig:
+        """The config from a dict of its field values."""
+        ...
+
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     """Write `state` and the format marker atomically (temporary name, then rename)."""
@@ -50,7 +55,10 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
 
 def check_same_config(saved_json: str, current: JsonConfig, what: str, path: Path) -> None:
     """Raise ValueError naming the fields where a checkpoint's config differs from `current`."""
-    saved, now = json.loads(saved_json), json.loads(current.to_json())
+    now = json.loads(current.to_json())
+    # Through from_dict, a field added after the checkpoint was written gets the value that
+    # the checkpoint's code used.
+    saved = json.loads(type(current).from_dict(json.loads(saved_json)).to_json())
     differ = sorted(k for k in saved.keys() | now.keys() if saved.get(k) != now.get(k))
     if differ:
         detail = ", ".join(f"{k}: {saved.get(k)} in the checkpoint vs {now.get(k)}" for k in differ)

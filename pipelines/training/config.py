@@ -49,6 +49,9 @@ class TrainConfig:
         Points per shape whose pairs enter each step's loss (None: all points).
     shuffle_buffer
         Rows in the streaming shuffle buffer.
+    point_subset, rotate_up, scale_jitter
+        Training-time augmentation (see `pipelines.data.augment.Augmentation`); validation
+        always sees the stored clouds as they are.
     grad_clip
         Maximum gradient norm (0: no clipping).
     seed
@@ -75,6 +78,13 @@ class TrainConfig:
     pair_rows: int | None = field(default=None, metadata=option(
         "points per shape whose pairs enter each step (0: all)", parse=point_count))
     shuffle_buffer: int = field(default=32, metadata=option("rows in the shuffle buffer"))
+    point_subset: int | None = field(default=None, metadata=option(
+        "points per shape drawn at random each step, KNN pairs and labels recomputed from the "
+        "stored full L (0: the stored cloud)", parse=point_count))
+    rotate_up: bool = field(default=False, metadata=option(
+        "augment: rotate each shape by a random angle about the z (up) axis"))
+    scale_jitter: float = field(default=0.0, metadata=option(
+        "augment: scale each shape by a random factor in [1 - s, 1 + s]"))
     grad_clip: float = field(default=0.0, metadata=option("max gradient norm (0: off)"))
     seed: int = field(default=0, metadata=option("seed of initialization, dropout, data order"))
 

@@ -27,6 +27,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 from tqdm import tqdm
 
+from pipelines.data.augment import Augmentation
 from pipelines.data.stream import Batch, SupervisionStream
 from pipelines.laplacian.checkpoints import check_same_config, load_checkpoint, save_checkpoint
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
@@ -176,7 +177,9 @@ def _streams(shards: Path, model_config: ModelConfig, config: TrainConfig, optio
                   world_size=world, planner=planner)
     train_stream = SupervisionStream(
         split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
-        pair_sampling=config.pair_sampling, pair_rows=config.pair_rows, **common
+        pair_sampling=config.pair_sampling, pair_rows=config.pair_rows,
+        augment=Augmentation(config.point_subset, config.rotate_up, config.scale_jitter),
+        **common
     )
     if train_stream.index.n_rows == 0:
         raise ValueError(f"no rows with split 'train' in the shards of {shards}")
