@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
-from datagen.geometry.cpus import usable_cpus
+from datagen.geometry import usable_cpus
 from pipelines.deform.bbw_settings import DEFAULT_SETTINGS, BBWSettings
 from pipelines.deform.bbw_workers import solve_handles
 
