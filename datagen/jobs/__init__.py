@@ -1,0 +1,1 @@
+"""Staged jobs: work units, atomic shard commits, manifest, failures, inputs, splits."""

@@ -1,0 +1,1 @@
+"""The render stage: random cameras and lights, materials, reconstructor samples, previews."""

@@ -1,0 +1,1 @@
+"""Reading supervision shards: one index, streaming batches, training-time augmentation."""

@@ -1,0 +1,1 @@
+"""Deformation: bounded biharmonic weights, handles, blending handle motion, handle files."""

@@ -1,0 +1,1 @@
+"""The paper's deformation benchmark: protocol, methods, metrics, report tables and figures."""

@@ -1,0 +1,1 @@
+"""The Laplacian Learning Network: Point Transformer encoder, pair and mass heads, losses."""

@@ -1,0 +1,1 @@
+"""Training the Laplacian network: configs, presets, the loop, logging, distributed runs."""
