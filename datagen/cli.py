@@ -23,6 +23,14 @@ def _characters(args: argparse.Namespace) -> int:
     return 0
 
 
+def _creatures(args: argparse.Namespace) -> int:
+    from datagen.creatures.assemble import write_creatures
+
+    metadata = write_creatures(args.out, args.count, args.seed, progress=not args.quiet)
+    print(f"wrote {args.count} creatures to {args.out} (metadata: {metadata})")
+    return 0
+
+
 def _tet_params(args: argparse.Namespace) -> TetParams:
     preset = PRESETS[args.quality]
     overrides = {
@@ -140,6 +148,21 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_characters)
 
 
+def _add_creatures(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "creatures",
+        help="random non-human creatures: capsule limbs and a sphere head on a capsule torso",
+        description="Write N watertight creatures (manifold3d unions of capsules and spheres), "
+        "half of them with two limbs side by side a small gap apart, and metadata.parquet: a "
+        "zero-shot test set for a network trained on human bodies.",
+    )
+    parser.add_argument("--out", type=Path, required=True, help="folder for the meshes")
+    parser.add_argument("--count", type=int, default=16, help="creatures to write")
+    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_creatures)
+
+
 def _add_inspect(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "inspect", help="counts, sizes, splits, label statistics and failures of a dataset",
@@ -159,6 +182,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_characters(commands)
+    _add_creatures(commands)
     _add_supervise(commands)
     _add_inspect(commands)
     add_render_parsers(commands)

@@ -1,0 +1,1 @@
+"""Non-human test shapes: creatures assembled from capsules and spheres (manifold3d unions)."""
