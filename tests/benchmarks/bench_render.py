@@ -83,7 +83,7 @@ def mitsuba_reference(mesh: RenderMesh, size: int, spp: int, repeats: int) -> fl
     """One bare Mitsuba path-traced render of the mesh: colour only, one directional light."""
     import mitsuba as mi
 
-    from datagen import pathtrace
+    from datagen.render.backends import pathtrace
 
     mi.set_variant(pathtrace.select_variant())
     center, radius = unit_sphere(mesh.vertices)
