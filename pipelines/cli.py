@@ -27,7 +27,12 @@ from pipelines.evaluation.methods import (
     learned_method,
 )
 from pipelines.evaluation.protocol import EvalConfig, evaluate
-from pipelines.evaluation.tables import group_methods, markdown_table, write_tables
+from pipelines.evaluation.tables import (
+    group_methods,
+    markdown_table,
+    write_ablation,
+    write_tables,
+)
 from pipelines.inference.assemble import RULES
 from pipelines.inference.predict import (
     inference_settings,
@@ -236,6 +241,55 @@ def _add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_calibrate)
 
 
+def _checkpoint_label(text: str) -> tuple[str, Path]:
+    label, sep, path = text.partition("=")
+    if not sep or not label or not path:
+        raise argparse.ArgumentTypeError(f"expected LABEL=CHECKPOINT, got {text!r}")
+    return label, Path(path)
+
+
+def _ablation(args: argparse.Namespace) -> int:
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    labels = [label for label, _ in args.checkpoint]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"each --checkpoint needs its own label, got {labels}")
+    methods: dict[str, WeightMethod] = {
+        label: learned_method(_require_file(path, "checkpoint"), args.device, settings)
+        for label, path in args.checkpoint
+    }
+    config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
+                        seed=args.seed, max_shapes=args.max_shapes, detail_shapes=0,
+                        solver=settings)
+    result = evaluate(args.shards, methods, config, progress=not args.quiet)
+    path = write_ablation(result, args.out)
+    print(markdown_table(result))
+    print(f"{len(result.shapes)} shapes, {len(methods)} networks; table: {path}")
+    return 0
+
+
+def _add_ablation(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "ablation", help="the paper's Table 4: several trained variants under one protocol",
+        description="Evaluate each labelled checkpoint (e.g. ours, no_kps, no_alpha, em_only, "
+        "ad_only: networks trained with the matching `train` switches) as the learned method "
+        "on the same test shapes and handles, and write ablation.csv and ablation.md.")
+    parser.add_argument("--shards", type=Path, required=True, help="DATA/supervision folder")
+    parser.add_argument("--checkpoint", type=_checkpoint_label, action="append", required=True,
+                        metavar="LABEL=PATH", help="a variant's checkpoint, once per variant")
+    parser.add_argument("--out", type=Path, required=True, help="folder for the table")
+    parser.add_argument("--handles", type=int, nargs="+", default=[16, 32],
+                        help="handle counts (default: 16 32)")
+    parser.add_argument("--deformations", type=int, default=4,
+                        help="target deformations per shape (default 4)")
+    parser.add_argument("--max-shapes", type=int, default=None,
+                        help="evaluate only the first N shapes of the test split")
+    parser.add_argument("--seed", type=int, default=0, help="seed of handles and targets")
+    _add_solver_options(parser)
+    parser.add_argument("--device", default="cpu", help="torch device of the networks")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_ablation)
+
+
 def _add_deform(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "deform", help="deform a point cloud with learned bounded biharmonic weights",
@@ -267,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _add_evaluate(commands)
     _add_calibrate(commands)
+    _add_ablation(commands)
     _add_deform(commands)
     return parser
 

@@ -211,3 +211,15 @@ def write_tables(result: EvalResult, out: Path) -> dict[str, Path]:
     _write_csv(paths["per_shape.csv"], per_shape_rows(result), PER_SHAPE_FIELDS)
     _write_csv(paths["failures.csv"], result.failures, FAILURE_FIELDS)
     return paths
+
+
+def write_ablation(result: EvalResult, out: Path) -> Path:
+    """ablation.csv (one row per variant, the main table's columns) and ablation.md under
+    `out`; returns the CSV."""
+    out.mkdir(parents=True, exist_ok=True)
+    rows = table_rows(result)
+    _write_csv(out / "ablation.csv", rows, list(rows[0]) if rows else ["method"])
+    (out / "ablation.md").write_text("\n".join(["# Ablation (the paper's Table 4)", "",
+                                                 markdown_table(result), "",
+                                                 _settings(result), "", DEFINITIONS]))
+    return out / "ablation.csv"

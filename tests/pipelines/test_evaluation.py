@@ -363,3 +363,23 @@ def test_popout_deform_bad_files(checkpoint: Path, tmp_path: Path,
         error = capsys.readouterr().err
         assert error.startswith("error: ") and message in error and error.count("\n") == 1
     assert not out.exists()
+
+
+def test_popout_ablation_tables_each_variant_on_the_same_shapes(
+        supervision_dir: Path, checkpoint: Path, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "ablation"
+    assert popout(["ablation", "--shards", str(supervision_dir), "--checkpoint",
+                   f"ours={checkpoint}", "--checkpoint", f"again={checkpoint}", "--handles", "8",
+                   "--deformations", "1", "--out", str(out), "--quiet"]) == 0
+    with (out / "ablation.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert [row["method"] for row in rows] == ["ours", "again"]
+    # The same network twice: the same weights on the same shapes and handles.
+    assert rows[0]["weight_l1_8"] == rows[1]["weight_l1_8"]
+    assert float(rows[0]["weight_l1_8"]) > 0
+    assert "Table 4" in (out / "ablation.md").read_text()
+    assert popout(["ablation", "--shards", str(supervision_dir), "--checkpoint",
+                   f"x={checkpoint}", "--checkpoint", f"x={checkpoint}", "--out",
+                   str(tmp_path / "bad")]) == 2
+    assert "its own label" in capsys.readouterr().err
