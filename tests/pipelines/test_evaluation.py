@@ -92,11 +92,13 @@ def checkpoint(supervision_dir: Path, tmp_path_factory: pytest.TempPathFactory) 
     return run / "last.pt"
 
 
-# Largest Weight L1 (x100, 8 handles) of the stored labels assembled by the inference code,
-# measured on the five fixture shapes (fast fTetWild preset): mutual rule 0.20, union 0.19. The
-# bound leaves room for fTetWild's run-to-run variation; a broken convention (labels on the
-# wrong pairs, or a constant inverse mass) scores far above it.
-ORACLE_BOUND = 0.5
+# Weight L1 (x100, 8 handles) of the stored labels assembled by the inference code, over the
+# five fixture shapes of three fixture builds (fTetWild differs run to run): mean 0.12-0.27 and
+# max 0.55 with the mutual rule, mean 0.08-0.11 and max 0.19 with union. A broken convention
+# scores far above: labels shifted to the wrong pairs mean 1.6-2.1 (min 1.2), a constant inverse
+# mass mean 3.8-4.4 (min 0.72).
+ORACLE_MEAN_BOUND = 0.5
+ORACLE_UNION_MAX_BOUND = 0.5
 
 
 @pytest.mark.parametrize("rule", ["mutual", "union"])
@@ -111,7 +113,9 @@ def test_stored_labels_through_the_inference_code_reach_the_reference(
         assert not result.failures
         scores += [r["weight_l1"] for r in result.records if r["method"] == "oracle"]
     assert len(scores) == 5
-    assert max(scores) < ORACLE_BOUND
+    assert np.mean(scores) < ORACLE_MEAN_BOUND
+    if rule == "union":
+        assert max(scores) < ORACLE_UNION_MAX_BOUND
 
 
 def test_methods_are_tabled(supervision_dir: Path, tmp_path: Path) -> None:
