@@ -48,3 +48,4 @@ bench: setup
 	$(PY) tests/benchmarks/bench_render.py
 	$(PY) tests/benchmarks/bench_train.py
 	$(PY) tests/benchmarks/bench_bbw.py
+	$(PY) tests/benchmarks/bench_encoder.py
