@@ -19,11 +19,13 @@ LOSS_KINDS = ("l1", "mse")
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the three terms and the per-element error ("l1" or "mse")."""
+    """Weights of the three terms, the per-element error ("l1" or "mse"), and the weight of the
+    optional operator-action term (`action_error`; 0: off, as in the paper)."""
 
     lambda_w: float = 100.0
     lambda_m: float = 1.0
     kind: str = "l1"
+    lambda_action: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in LOSS_KINDS:
@@ -47,14 +49,33 @@ def centred_log_error(log_prediction: Tensor, target: Tensor, offsets: Tensor) -
     return torch.cat(errors).mean()
 
 
+def action_error(L_pred: Tensor, L: Tensor, points: Tensor, rows: Tensor,
+                 partners: Tensor) -> Tensor:
+    """Mean |sum_s (L'_is - L_is) (f(p_j) - f(p_i))| over queried points i and probe functions
+    f: the coordinates and their degree-2 monomials.
+
+    A loss on what the operator does to smooth functions rather than on its entries (as NeLo,
+    TOG 2024, trains on L f): the cotangent L maps linear functions to zero at interior points,
+    so errors that cancel on them cost nothing. Differences are divided by the row's mean pair
+    distance, so a term is on the scale of L itself.
+    """
+    p_i, p_j = points[rows].unsqueeze(1), points[partners]
+    a, b = torch.triu_indices(3, 3)
+    probes = torch.cat([p_j - p_i, p_j[..., a] * p_j[..., b] - p_i[..., a] * p_i[..., b]], dim=2)
+    spacing = (p_j - p_i).norm(dim=2).mean(dim=1).clamp_min(1e-12)
+    action = ((L_pred - L).unsqueeze(2) * probes).sum(dim=1) / spacing.unsqueeze(1)
+    return action.abs().mean()
+
+
 def laplacian_loss(
     prediction: Prediction, L: Tensor, W: Tensor, inv_mass: Tensor, weights: LossWeights,
-    offsets: Tensor | None = None,
+    offsets: Tensor | None = None, pairs: tuple[Tensor, Tensor, Tensor] | None = None,
 ) -> dict[str, Tensor]:
-    """The weighted total and its three terms, each a mean over the batch's pairs or points.
+    """The weighted total and its terms, each a mean over the batch's pairs or points.
 
     Without an alpha head (the "no alpha" ablation) there is no W prediction and no W term. A
-    log mass head's term is `centred_log_error`, which needs the batch's shape `offsets`.
+    log mass head's term is `centred_log_error`, which needs the batch's shape `offsets`; the
+    action term (`lambda_action > 0`) needs `pairs` = (points, rows, partners).
     """
     if prediction.log_inv_mass is not None:
         if offsets is None:
@@ -67,4 +88,9 @@ def laplacian_loss(
     if prediction.W is not None:
         terms["loss_W"] = _error(weights.kind, prediction.W, W)
         total = total + weights.lambda_w * terms["loss_W"]
+    if weights.lambda_action > 0:
+        if pairs is None:
+            raise ValueError("the action term needs the batch's points, rows and partners")
+        terms["loss_action"] = action_error(prediction.L, L, *pairs)
+        total = total + weights.lambda_action * terms["loss_action"]
     return {"loss": total, **terms}

@@ -41,7 +41,7 @@ class TrainConfig:
     schedule, poly_power
         Learning-rate decay over all steps: one of SCHEDULES ("poly" is
         lr * (1 - step / steps) ** poly_power).
-    loss, lambda_w, lambda_m
+    loss, lambda_w, lambda_m, lambda_action
         See `pipelines.laplacian.losses.LossWeights`.
     pair_sampling
         "knn" (KPS) or "uniform" (the "no KPS" ablation).
@@ -72,6 +72,8 @@ class TrainConfig:
                                                     choices=LOSS_KINDS))
     lambda_w: float = field(default=100.0, metadata=option("weight of the W term (paper: 100)"))
     lambda_m: float = field(default=1.0, metadata=option("weight of the M^-1 term (paper: 1)"))
+    lambda_action: float = field(default=0.0, metadata=option(
+        "weight of a loss on L's action on smooth probe functions (NeLo-style; 0: off)"))
     pair_sampling: str = field(default="knn", metadata=option(
         "ablation: pairs drawn uniformly instead of KNN pairs", flag="--no-kps",
         const="uniform"))

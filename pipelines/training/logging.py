@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_L", "loss_W", "loss_M", "edge_acc", "lr",
-              "shapes_per_s", "elapsed_s")
+              "shapes_per_s", "elapsed_s", "loss_action")
 
 
 class MetricsLog:

@@ -139,13 +139,15 @@ def evaluate(model: LaplacianNet, loader: DataLoader, weights: LossWeights,
     keys = ["loss", "loss_L", "loss_M"]
     if model.alpha is not None:
         keys += ["loss_W", "edge_acc"]
+    if weights.lambda_action > 0:
+        keys.append("loss_action")
     sums = dict.fromkeys(keys, 0.0)
     shapes = 0.0
     for batch in loader:
         batch = batch.to(device)
         prediction = _forward(model, batch)
         terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights,
-                               batch.offsets)
+                               batch.offsets, (batch.points, batch.rows, batch.partners))
         accuracy = _edge_accuracy(prediction.W, batch.W)
         if accuracy is not None:
             terms["edge_acc"] = accuracy
@@ -231,7 +233,7 @@ def train(
         progress = Progress(**checkpoint["progress"])
         _set_rng_state(checkpoint["rng"][rank])
     network = distributed.wrap(model, world, device)
-    weights = LossWeights(config.lambda_w, config.lambda_m, config.loss)
+    weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
     summary = TrainSummary(progress)
     started = time.perf_counter()
@@ -318,7 +320,7 @@ def _train_step(network: nn.Module, optimizer: torch.optim.Optimizer,
     network.train()
     prediction = _forward(network, batch)
     terms = laplacian_loss(prediction, batch.L, batch.W, batch.inv_mass, weights,
-                           batch.offsets)
+                           batch.offsets, (batch.points, batch.rows, batch.partners))
     optimizer.zero_grad(set_to_none=True)
     terms["loss"].backward()
     if grad_clip > 0:

@@ -9,8 +9,13 @@ import pytest
 import torch
 
 from datagen.geometry import knn_pairs
-from pipelines.laplacian.losses import LossWeights, centred_log_error, laplacian_loss
-from pipelines.laplacian.network import LaplacianNet, ModelConfig
+from pipelines.laplacian.losses import (
+    LossWeights,
+    action_error,
+    centred_log_error,
+    laplacian_loss,
+)
+from pipelines.laplacian.network import LaplacianNet, ModelConfig, Prediction
 
 SMALL = ModelConfig(channels=(16, 32), blocks=(1, 1), k_encoder=8, share=4, head_widths=(32, 32),
                     dropout=0.0, k_pairs=8)
@@ -77,3 +82,32 @@ def test_log_mass_head_recovers_a_heavy_tailed_target() -> None:
     # 0.96 (a factor of 2.6), in about 5 s on one thread.
     assert log_error(log_head) < 0.3
     assert log_error(sigmoid_head) > 3 * log_error(log_head)
+
+
+def test_action_error_sees_what_entrywise_errors_hide() -> None:
+    # A point with four neighbours on the axes. An error on one pair moves the row's linear
+    # action; the same error on two opposite pairs cancels on every linear probe, and only the
+    # quadratic probes see it.
+    points = torch.tensor([[0.0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0]])
+    rows, partners = torch.tensor([0]), torch.tensor([[1, 2, 3, 4]])
+    L = torch.ones(1, 4)
+    assert action_error(L, L, points, rows, partners) == 0
+    one_pair = L + torch.tensor([[0.5, 0.0, 0.0, 0.0]])
+    balanced = L + torch.tensor([[0.5, 0.5, 0.0, 0.0]])
+    assert action_error(one_pair, L, points, rows, partners) > 0
+    # x^2 sees 0.5 * 1 + 0.5 * 1 = 1, every other probe 0: the mean over the 9 probes is 1/9.
+    assert action_error(balanced, L, points, rows, partners).item() == pytest.approx(1.0 / 9)
+
+
+def test_action_term_enters_the_total_only_when_weighted() -> None:
+    points = torch.rand(6, 3, generator=torch.Generator().manual_seed(0))
+    rows, partners = torch.arange(6), torch.tensor([[(i + 1) % 6, (i + 2) % 6] for i in range(6)])
+    prediction = Prediction(L=torch.ones(6, 2), W=None, inv_mass=torch.ones(6))
+    target = torch.zeros(6, 2)
+    off = laplacian_loss(prediction, target, target, torch.ones(6), LossWeights())
+    on = laplacian_loss(prediction, target, target, torch.ones(6),
+                        LossWeights(lambda_action=2.0), pairs=(points, rows, partners))
+    assert "loss_action" not in off and on["loss_action"] > 0
+    torch.testing.assert_close(on["loss"], off["loss"] + 2.0 * on["loss_action"])
+    with pytest.raises(ValueError, match="points, rows and partners"):
+        laplacian_loss(prediction, target, target, torch.ones(6), LossWeights(lambda_action=1.0))
