@@ -84,7 +84,7 @@ def _methods(args: argparse.Namespace, settings: SolverSettings) -> dict[str, We
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    settings = _solver_settings(args)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
                         seed=args.seed, max_shapes=args.max_shapes, split=args.split,
                         displacement=args.displacement, detail_shapes=args.figures,
@@ -122,7 +122,7 @@ def _deform(args: argparse.Namespace) -> int:
     if len(handles) >= len(points):
         raise ValueError(f"{len(handles)} handles but only {len(points)} points")
     model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    settings = _solver_settings(args)
     A = learned_energy(model, to_unit_sphere(points)[0], inference_settings(args.checkpoint),
                        settings.eps)
     weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
@@ -139,6 +139,10 @@ def _deform(args: argparse.Namespace) -> int:
     return 0
 
 
+def _solver_settings(args: argparse.Namespace) -> SolverSettings:
+    return SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+
+
 def _add_solver_options(parser: argparse.ArgumentParser) -> None:
     defaults = SolverSettings()
     parser.add_argument("--eps", type=float, default=defaults.eps,
@@ -149,6 +153,14 @@ def _add_solver_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bbw-workers", type=int, default=defaults.workers,
                         help="processes that solve the handles' BBW problems in parallel "
                         "(default: one per CPU when the problem has 500 or more free points)")
+
+
+def _add_run_options(parser: argparse.ArgumentParser) -> None:
+    """The BBW solver's options, the network's device and --quiet: shared by every command
+    that runs the benchmark's protocol."""
+    _add_solver_options(parser)
+    parser.add_argument("--device", default="cpu", help="torch device of the network(s)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
@@ -192,14 +204,12 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
                         "(default 0.1)")
     parser.add_argument("--figures", type=int, default=2,
                         help="shapes to draw weight and deformation pictures of (default 2)")
-    _add_solver_options(parser)
-    parser.add_argument("--device", default="cpu", help="torch device of the network")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(parser)
     parser.set_defaults(func=_evaluate)
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    settings = _solver_settings(args)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=1, seed=args.seed,
                         max_shapes=args.max_shapes, split=args.split, detail_shapes=0,
                         solver=settings)
@@ -235,9 +245,7 @@ def _add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="use only the first N shapes of the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the handles")
-    _add_solver_options(parser)
-    parser.add_argument("--device", default="cpu", help="torch device of the network")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(parser)
     parser.set_defaults(func=_calibrate)
 
 
@@ -249,7 +257,7 @@ def _checkpoint_label(text: str) -> tuple[str, Path]:
 
 
 def _ablation(args: argparse.Namespace) -> int:
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    settings = _solver_settings(args)
     labels = [label for label, _ in args.checkpoint]
     if len(set(labels)) != len(labels):
         raise ValueError(f"each --checkpoint needs its own label, got {labels}")
@@ -284,9 +292,7 @@ def _add_ablation(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="evaluate only the first N shapes of the test split")
     parser.add_argument("--seed", type=int, default=0, help="seed of handles and targets")
-    _add_solver_options(parser)
-    parser.add_argument("--device", default="cpu", help="torch device of the networks")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_run_options(parser)
     parser.set_defaults(func=_ablation)
 
 

@@ -87,6 +87,8 @@ def write_creatures(out: Path, count: int, seed: int, progress: bool = True) -> 
     """Write `count` creatures as `creature-NNNN.ply` under `out`, and `metadata.parquet`
     (file, subject = the creature, pose_family "limbs-close" or "free"); creature i depends
     only on (seed, i). A mesh file already there with the same content is kept."""
+    if count < 1:
+        raise ValueError(f"--count must be at least 1, got {count}")
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     for index in tqdm(range(count), desc="creatures", unit="mesh", disable=not progress):

@@ -100,7 +100,7 @@ def load_shape(ref: RowRef) -> EvalShape:
 
 
 @dataclass(frozen=True)
-class PairLabels:
+class StoredLabels:
     """A row's stored network targets: KNN pairs [n, k], L at them [n, k], inverse masses [n]
     (raw, as `datagen supervise` wrote them; BBW does not see their scales)."""
 
@@ -109,11 +109,11 @@ class PairLabels:
     inv_mass: np.ndarray
 
 
-def read_labels(ref: RowRef) -> PairLabels:
+def read_labels(ref: RowRef) -> StoredLabels:
     """The ground-truth labels of a row at its KNN pairs: what a perfect network predicts."""
     table = _read_row(ref, ["k", "knn", "L_knn", "inv_mass"])
     k = int(table.column("k")[0].as_py())
-    return PairLabels(_list_array(table, "knn").reshape(ref.n_points, k),
+    return StoredLabels(_list_array(table, "knn").reshape(ref.n_points, k),
                       _list_array(table, "L_knn").astype(np.float64).reshape(ref.n_points, k),
                       _list_array(table, "inv_mass").astype(np.float64))
 

@@ -46,7 +46,10 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for foreign or damaged files
-        raise ValueError(f"{path} is not a readable Laplacian-network checkpoint: {exc}") from exc
+        # torch's own messages run to several lines and suggest unsafe loading: name the type.
+        raise ValueError(f"{path} is not a readable Laplacian-network checkpoint "
+                         f"({type(exc).__name__} from torch.load); give a RUN/best.pt or "
+                         "RUN/last.pt that `train` wrote") from exc
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not a Laplacian-network checkpoint (format "
                          f"{CHECKPOINT_FORMAT})")

@@ -43,3 +43,10 @@ def test_close_limbs_leave_a_thin_gap() -> None:
         inside = mesh.contains(probe)
         outside_then_in.append(bool((~inside[:3]).all() and inside[3:].any()))
     assert any(outside_then_in)
+
+
+def test_a_count_below_one_is_a_one_line_error(tmp_path: Path) -> None:
+    done = run_datagen("creatures", "--out", str(tmp_path / "c"), "--count", "0", check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip() == "error: --count must be at least 1, got 0"
+    assert not (tmp_path / "c").exists()

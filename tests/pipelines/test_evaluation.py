@@ -275,9 +275,13 @@ def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
 def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
     base = ["evaluate", "--shards", str(supervision_dir), "--out", str(tmp_path / "r")]
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a checkpoint")
     cases = [
         (base + ["--methods", "learned"], "method 'learned' and --attribution need"),
         (base + ["--attribution"], "method 'learned' and --attribution need"),
+        (base + ["--methods", "learned", "--checkpoint", str(corrupt)],
+         "is not a readable Laplacian-network checkpoint"),
         (base + ["--methods", "nope"], "unknown methods ['nope']"),
         (base + ["--max-shapes", "0"], "--max-shapes must be at least 1"),
         (base + ["--bbw-workers", "0"], "--bbw-workers must be at least 1"),
