@@ -14,6 +14,7 @@ import trimesh
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.blend import deform_affine, deform_points
 from pipelines.deform.handle_files import read_handles, read_targets
+from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.calibration import DEFAULT_THRESHOLDS, calibrate
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
@@ -91,7 +92,8 @@ def _evaluate(args: argparse.Namespace) -> int:
                         solver=settings)
     methods = _methods(args, settings)
     start = time.perf_counter()
-    result = evaluate(args.shards, methods, config, progress=not args.quiet)
+    cache = WeightCache(args.cache) if args.cache is not None else None
+    result = evaluate(args.shards, methods, config, progress=not args.quiet, cache=cache)
     seconds = time.perf_counter() - start
     paths = write_tables(result, args.out)
     figures = write_figures(result, args.out / "figures")
@@ -191,7 +193,10 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
                         "ground-truth labels through the inference code, learned L with the "
                         "true M^-1, true L with the learned M^-1 (needs --checkpoint)")
     parser.add_argument("--max-shapes", type=int, default=None,
-                        help="evaluate only the first N shapes of the split")
+                        help="evaluate only N shapes, spread evenly over the split")
+    parser.add_argument("--cache", type=Path, default=None,
+                        help="folder where the baselines keep their weights per shape, so a "
+                        "rerun (another checkpoint, more rows) recomputes only the network's")
     parser.add_argument("--deformations", type=int, default=4,
                         help="target deformations per shape (default 4)")
     parser.add_argument("--seed", type=int, default=0,
@@ -243,7 +248,7 @@ def _add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--handles", type=int, nargs="+", default=[16],
                         help="handle counts to average over (default 16)")
     parser.add_argument("--max-shapes", type=int, default=None,
-                        help="use only the first N shapes of the split")
+                        help="use only N shapes, spread evenly over the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the handles")
     _add_run_options(parser)
     parser.set_defaults(func=_calibrate)
@@ -290,7 +295,7 @@ def _add_ablation(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--deformations", type=int, default=4,
                         help="target deformations per shape (default 4)")
     parser.add_argument("--max-shapes", type=int, default=None,
-                        help="evaluate only the first N shapes of the test split")
+                        help="evaluate only N shapes, spread evenly over the test split")
     parser.add_argument("--seed", type=int, default=0, help="seed of handles and targets")
     _add_run_options(parser)
     parser.set_defaults(func=_ablation)

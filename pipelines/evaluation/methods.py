@@ -45,6 +45,7 @@ class WeightMethod(Protocol):
 
     given: str
     group: str
+    cacheable: bool
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         """Per-shape work; returns handle indices [h] -> weights [n, h]."""
@@ -69,19 +70,27 @@ class SolverSettings:
         if self.workers is not None and self.workers < 1:
             raise ValueError("--bbw-workers must be at least 1")
 
+    @property
+    def result_key(self) -> tuple[float, float, int]:
+        """The settings that change the weights (not the number of worker processes)."""
+        return self.eps, self.tol, self.max_iter
+
 
 @dataclass(frozen=True)
 class EnergyMethod:
     """A method that gives an energy matrix A for a shape; its weights are BBW on A.
 
     `given` says, for the report, what the method reads of a shape; `group` which table it
-    belongs to (`MAIN`, `ORACLE_SURFACE` or `ATTRIBUTION`).
+    belongs to (`MAIN`, `ORACLE_SURFACE` or `ATTRIBUTION`); `cacheable` whether its weights are
+    a function of the points, handles and settings alone (a baseline, not a network), so that
+    `evaluate` may reuse them from a cache.
     """
 
     energy: Callable[[EvalShape], sparse.csr_array]
     settings: SolverSettings = SolverSettings()
     given: str = POINTS
     group: str = MAIN
+    cacheable: bool = False
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         A = self.energy(shape)
@@ -161,7 +170,7 @@ def laplacian_method(operator: PointLaplacian,
         L, mass = operator(shape.points)
         return energy_matrix(L, 1.0 / np.asarray(mass, dtype=np.float64), settings.eps)
 
-    return EnergyMethod(energy, settings)
+    return EnergyMethod(energy, settings, cacheable=True)
 
 
 @dataclass(frozen=True)
@@ -187,6 +196,10 @@ class ReconstructionMethod:
     @property
     def group(self) -> str:
         return ORACLE_SURFACE if self.oracle_surface else MAIN
+
+    @property
+    def cacheable(self) -> bool:
+        return True
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         sample = shape.surface.vertices if self.oracle_surface else shape.points

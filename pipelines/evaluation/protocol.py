@@ -24,6 +24,7 @@ from tqdm import tqdm
 from pipelines.data.index import index_shards
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
+from pipelines.evaluation.cache import CachedWeights, WeightCache
 from pipelines.evaluation.methods import (
     MAIN,
     SolverSettings,
@@ -62,7 +63,8 @@ class EvalConfig:
     seed
         Fixes the handles, the choice of other poses and the random displacements.
     max_shapes
-        Evaluate only the first this many rows of the split (all when None).
+        Evaluate only this many rows of the split, spread evenly over it in shard order so
+        that every subject contributes (all when None).
     split
         Which split of the shards to evaluate.
     displacement
@@ -217,9 +219,9 @@ class _ShapeRun:
                 for t in self.targets[count]]
 
 
-def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalResult,
-                detail: ShapeDetail | None) -> None:
-    """Weights, deformations and metrics of one method on one shape, or failure records."""
+def _compute_weights(run: _ShapeRun, name: str, method: WeightMethod,
+                     result: EvalResult) -> dict[int, CachedWeights]:
+    """The method's weights for every handle count (with their seconds); failures recorded."""
     ref, n = run.shape.ref, len(run.shape.points)
     shape = run.shape.points_only() if method.group == MAIN else run.shape
     start = time.perf_counter()
@@ -229,8 +231,9 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
         seconds = time.perf_counter() - start
         result.failures += [_failure(ref, name, c, "operator", exc, seconds)
                             for c in run.config.handle_counts]
-        return
+        return {}
     operator_seconds = time.perf_counter() - start
+    computed = {}
     for count in run.config.handle_counts:
         start = time.perf_counter()
         try:
@@ -239,9 +242,34 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
             result.failures.append(_failure(ref, name, count, "weights", exc,
                                             time.perf_counter() - start))
             continue
-        weights_seconds = time.perf_counter() - start
-        deformed = run.deform(count, weights)
-        l1 = weight_l1(run.reference[count], weights)
+        computed[count] = CachedWeights(weights, operator_seconds, time.perf_counter() - start)
+    return computed
+
+
+def _method_weights(run: _ShapeRun, name: str, method: WeightMethod, result: EvalResult,
+                    cache: WeightCache | None) -> dict[int, CachedWeights]:
+    """Weights from the cache when every handle count is there, else computed (and cached)."""
+    if cache is None or not method.cacheable:
+        return _compute_weights(run, name, method, result)
+    settings = (method.given, run.config.solver.result_key)
+    keys = {c: cache.key(name, settings, run.shape.points, run.handles[c])
+            for c in run.config.handle_counts}
+    stored = {c: cache.load(name, key) for c, key in keys.items()}
+    if all(entry is not None for entry in stored.values()):
+        return stored
+    computed = _compute_weights(run, name, method, result)
+    for count, entry in computed.items():
+        cache.store(name, keys[count], entry)
+    return computed
+
+
+def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalResult,
+                detail: ShapeDetail | None, cache: WeightCache | None) -> None:
+    """Weights, deformations and metrics of one method on one shape, or failure records."""
+    ref = run.shape.ref
+    for count, entry in _method_weights(run, name, method, result, cache).items():
+        deformed = run.deform(count, entry.weights)
+        l1 = weight_l1(run.reference[count], entry.weights)
         for d, (mine, theirs) in enumerate(zip(deformed, run.reference_deformed[count],
                                                strict=True)):
             result.records.append({
@@ -250,11 +278,12 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
                 "handles": count, "deformation": d, "target": run.plan[d].label,
                 "weight_l1": l1, "chamfer": chamfer_distance(theirs, mine),
                 "hausdorff": hausdorff_distance(theirs, mine),
-                "seconds": operator_seconds + weights_seconds,
-                "operator_seconds": operator_seconds, "weights_seconds": weights_seconds,
+                "seconds": entry.operator_seconds + entry.weights_seconds,
+                "operator_seconds": entry.operator_seconds,
+                "weights_seconds": entry.weights_seconds,
             })
         if detail is not None:
-            detail.weights[name, count] = weights
+            detail.weights[name, count] = entry.weights
             detail.deformed[name, count] = deformed[0]
 
 
@@ -281,8 +310,15 @@ def _reference(run: _ShapeRun, result: EvalResult, detail: ShapeDetail | None) -
     return True
 
 
+def spread(refs: list[RowRef], count: int | None) -> list[RowRef]:
+    """`count` rows evenly spaced over `refs` (every row when None or when there are fewer)."""
+    if count is None or count >= len(refs):
+        return refs
+    return [refs[i] for i in np.linspace(0, len(refs) - 1, count).round().astype(int)]
+
+
 def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConfig,
-             progress: bool = True) -> EvalResult:
+             progress: bool = True, cache: WeightCache | None = None) -> EvalResult:
     """Run the benchmark on `config.split` of a `DATA/supervision` folder.
 
     Parameters
@@ -295,11 +331,14 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
         Protocol settings.
     progress
         Show a progress bar over (shape, method) steps.
+    cache
+        Where cacheable methods (the baselines) keep their weights, to skip recomputing them
+        on a rerun; None computes everything.
     """
     refs = list(index_shards(directory, config.split).refs)
     if not refs:
         raise ValueError(f"{directory} holds no {config.split!r} rows to evaluate")
-    chosen = refs[: config.max_shapes] if config.max_shapes else refs
+    chosen = spread(refs, config.max_shapes)
     too_small = [r.mesh_id for r in chosen if r.n_points <= max(config.handle_counts)]
     if too_small:
         raise ValueError(f"shapes with no more points than handles: {too_small[:5]}")
@@ -317,7 +356,7 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
         if _reference(run, result, detail):
             for name, method in methods.items():
                 bar.set_description(f"{ref.mesh_id}: {name}")
-                _run_method(run, name, method, result, detail)
+                _run_method(run, name, method, result, detail, cache)
                 bar.update()
             if detail is not None:
                 result.details.append(detail)

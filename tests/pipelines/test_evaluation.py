@@ -18,6 +18,7 @@ from scipy import sparse
 
 from pipelines.cli import main as popout
 from pipelines.data.index import index_shards
+from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
     ATTRIBUTION,
@@ -28,7 +29,12 @@ from pipelines.evaluation.methods import (
     ground_truth_method,
     label_oracle_method,
 )
-from pipelines.evaluation.protocol import EvalConfig, correspondence_targets, evaluate
+from pipelines.evaluation.protocol import (
+    EvalConfig,
+    correspondence_targets,
+    evaluate,
+    spread,
+)
 from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
 from pipelines.inference.predict import InferenceSettings, inference_settings
@@ -195,6 +201,42 @@ def test_failing_method_is_counted(supervision_dir: Path, tmp_path: Path) -> Non
     assert table[BASELINE]["failures_8"] == "0"
     with paths["failures.csv"].open() as handle:
         assert len(list(csv.DictReader(handle))) == n_shapes
+
+
+def test_cached_baseline_weights_are_reused(supervision_dir: Path, tmp_path: Path) -> None:
+    calls = {"cached": 0, "network": 0}
+    nmlap_energy = BASELINES[BASELINE](SETTINGS).energy
+
+    def counted(name: str, cacheable: bool) -> EnergyMethod:
+        def energy(shape: EvalShape) -> sparse.csr_array:
+            calls[name] += 1
+            return nmlap_energy(shape)
+        return EnergyMethod(energy, cacheable=cacheable)
+
+    methods = {"cached": counted("cached", True), "network": counted("network", False)}
+    config = EvalConfig(handle_counts=(8, 16), deformations=1)
+    cache = WeightCache(tmp_path / "cache")
+    first = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
+    n_shapes = len(first.shapes)
+    assert calls == {"cached": n_shapes, "network": n_shapes}
+    again = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
+    assert calls == {"cached": n_shapes, "network": 2 * n_shapes}
+    assert [r["weight_l1"] for r in again.records] == [r["weight_l1"] for r in first.records]
+    assert [r["seconds"] for r in again.records if r["method"] == "cached"] == \
+        [r["seconds"] for r in first.records if r["method"] == "cached"]
+    # Other handles miss the cache; a damaged entry is recomputed, not trusted.
+    evaluate(supervision_dir, methods, dataclasses.replace(config, seed=1), progress=False,
+             cache=cache)
+    assert calls["cached"] == 2 * n_shapes
+    next(iter((tmp_path / "cache" / "cached").glob("*.npz"))).write_bytes(b"partial")
+    evaluate(supervision_dir, methods, config, progress=False, cache=cache)
+    assert calls["cached"] == 2 * n_shapes + 1
+
+
+def test_max_shapes_spreads_over_the_split() -> None:
+    refs = list(range(10))
+    assert spread(refs, 3) == [0, 4, 9]  # type: ignore[arg-type]
+    assert spread(refs, None) == refs and spread(refs, 12) == refs  # type: ignore[arg-type]
 
 
 def test_correspondence_targets_follow_the_other_pose(pose_pair_dir: Path) -> None:
