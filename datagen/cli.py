@@ -9,16 +9,17 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from datagen.geometry.tetwild import PRESETS, TetParams
-from datagen.jobs.options import add_job_options
+from datagen.jobs.engines import ENGINES, Engine
+from datagen.jobs.options import add_engine_options, add_job_options, engine_from_args
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.render.cli import add_render_parsers
 
 
-def _characters(args: argparse.Namespace) -> int:
+def _characters(args: argparse.Namespace, engine: Engine) -> int:
     from datagen.characters.writer import write_characters
 
     metadata = write_characters(args.out, args.subjects, args.poses, args.seed,
-                                topology=args.topology, progress=not args.quiet)
+                                topology=args.topology, progress=not args.quiet, engine=engine)
     print(f"wrote {args.subjects * args.poses} meshes to {args.out} (metadata: {metadata})")
     return 0
 
@@ -42,13 +43,13 @@ def _tet_params(args: argparse.Namespace) -> TetParams:
 
 
 def _tet_threads(args: argparse.Namespace) -> int:
-    """All cores for a single worker; one thread each when workers share the cores."""
+    """All cores for a single local worker; one thread each when workers share the cores."""
     if args.tet_threads is not None:
         return args.tet_threads
-    return 0 if args.workers <= 1 else 1
+    return 0 if args.engine == "local" and args.workers <= 1 else 1
 
 
-def _supervise(args: argparse.Namespace) -> int:
+def _supervise(args: argparse.Namespace, engine: Engine) -> int:
     from datagen.jobs.sources import find_meshes
     from datagen.supervise.stage import supervision_stage
 
@@ -67,11 +68,11 @@ def _supervise(args: argparse.Namespace) -> int:
         split_by=args.split_by,
         split_fractions=tuple(args.split_fractions),
         batch_size=args.shard_size,
-        cache_dir=args.out / "cache" / "tets",
+        cache_dir=args.out.resolve() / "cache" / "tets",
         timeout=args.timeout,
         threads=_tet_threads(args),
     )
-    summary = run_stage(stage, items, args.out, workers=args.workers, progress=not args.quiet,
+    summary = run_stage(stage, items, args.out, engine=engine, progress=not args.quiet,
                         input_failures=input_failures, retry_failed=args.retry_failed,
                         inputs_root=str(args.meshes.resolve()))
     _print_summary(summary, args.out, "supervision")
@@ -128,7 +129,7 @@ def _add_supervise(commands: argparse._SubParsersAction) -> None:
                         help="seconds before one tetrahedralization is abandoned")
     parser.add_argument("--tet-threads", type=int, default=None,
                         help="fTetWild threads (default: all with one worker, else 1)")
-    parser.set_defaults(func=_supervise)
+    parser.set_defaults(stage=_supervise)
 
 
 def _add_characters(commands: argparse._SubParsersAction) -> None:
@@ -144,8 +145,9 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
     parser.add_argument("--topology", default="anny-noeyes-notongue",
                         help="anny topology (default: the single-piece watertight one)")
+    add_engine_options(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.set_defaults(func=_characters)
+    parser.set_defaults(stage=_characters)
 
 
 def _add_creatures(commands: argparse._SubParsersAction) -> None:
@@ -174,6 +176,34 @@ def _add_inspect(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_inspect)
 
 
+def _run(args: argparse.Namespace) -> int:
+    from workflows.execute import run_workflow
+    from workflows.recipe import load_workflow
+
+    workflow = load_workflow(args.workflow)
+    return run_workflow(workflow, args.out, engine=args.engine, address=args.address,
+                        workers=args.workers, quiet=args.quiet)
+
+
+def _add_run(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "run", help="run a workflow file: mesh source, supervise, render, in order",
+        description="Run the stages a workflow TOML file names (see workflows/*.toml) into "
+        "OUT/meshes, OUT/data and OUT/render, skipping committed units, so a rerun resumes. "
+        "The file is checked first: an unknown key, a wrong type or a missing path is one "
+        "line naming it.")
+    parser.add_argument("workflow", type=Path, help="workflow file, e.g. workflows/demo.toml")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--engine", choices=ENGINES, default=None,
+                        help="local or ray (default: the file's engine, else local)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (default: the file's, else a local cluster)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="local worker processes (default: the file's, else 1)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bars")
+    parser.set_defaults(func=_run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The `datagen` parser with every subcommand."""
     parser = argparse.ArgumentParser(
@@ -186,6 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_supervise(commands)
     _add_inspect(commands)
     add_render_parsers(commands)
+    _add_run(commands)
     return parser
 
 
@@ -195,6 +226,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("WARP_CACHE_PATH", str(Path(".cache/warp").resolve()))
     args = build_parser().parse_args(argv)
     try:
+        if hasattr(args, "stage"):
+            with engine_from_args(args) as engine:
+                return args.stage(args, engine)
         return args.func(args)
     except (FileNotFoundError, NotADirectoryError, ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)

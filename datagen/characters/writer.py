@@ -14,6 +14,7 @@ Randomness
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Iterator
 from importlib.metadata import version
@@ -29,6 +30,7 @@ from datagen.characters.contacts import gaps
 from datagen.characters.model import DEFAULT_TOPOLOGY, draw_phenotype, load_model, part_labels
 from datagen.characters.poses import bone_rotations, draw_pose
 from datagen.characters.subject import posed_vertices, resolve_sweep, rest_subject
+from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from schemas import atomic_path, atomic_write_bytes, table_from_rows
 
 KIND = "characters"
@@ -101,9 +103,29 @@ def _is_single_watertight_piece(vertices: np.ndarray, faces: np.ndarray) -> bool
     return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1)
 
 
+def _write_subject(subject_index: int, out: Path, poses: int, seed: int,
+                   topology: str) -> list[dict[str, Any]]:
+    """Write every pose of one subject under `out`; returns their metadata rows (the task an
+    engine runs, in-process or in a worker)."""
+    model = load_model(topology)
+    labels = part_labels(topology)
+    faces = model.faces.numpy()
+    watertight = _is_single_watertight_piece(model.template_vertices.numpy(), faces)
+    rows = []
+    for relative, data, row in _subject_rows(
+        model, labels, faces, watertight, seed, subject_index, poses, topology
+    ):
+        _store_mesh(out / relative, data)
+        rows.append(row)
+    report_progress(1)
+    return rows
+
+
 def write_characters(out: Path, subjects: int, poses: int, seed: int,
-                     topology: str = DEFAULT_TOPOLOGY, progress: bool = True) -> Path:
-    """Write `subjects` x `poses` character meshes and their metadata table under `out`.
+                     topology: str = DEFAULT_TOPOLOGY, progress: bool = True,
+                     engine: Engine | None = None) -> Path:
+    """Write `subjects` x `poses` character meshes and their metadata table under `out`, one
+    subject per task of `engine` (default: in-process).
 
     Meshes go to ``out/subject-SSSS/pose-PP.ply`` (binary PLY, metres, Z up), each written to a
     temporary name and renamed, so a killed run leaves no partial mesh; a rerun with the same
@@ -114,23 +136,23 @@ def write_characters(out: Path, subjects: int, poses: int, seed: int,
         raise ValueError(f"subjects and poses must be at least 1, got {subjects} and {poses}")
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")
-    out = Path(out)
+    out = Path(out).resolve()
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file; give a folder for the meshes")
-    model = load_model(topology)
-    labels = part_labels(topology)
-    faces = model.faces.numpy()
-    watertight = _is_single_watertight_piece(model.template_vertices.numpy(), faces)
+    load_model(topology)  # a missing or broken model fails here, once, not in every task
     out.mkdir(parents=True, exist_ok=True)
-    rows = []
-    with tqdm(total=subjects * poses, desc="characters", unit="mesh", disable=not progress) as bar:
-        for s in range(subjects):
-            for relative, data, row in _subject_rows(
-                model, labels, faces, watertight, seed, s, poses, topology
-            ):
-                _store_mesh(out / relative, data)
-                rows.append(row)
+    engine = engine or LocalEngine()
+    per_subject: list[list[dict[str, Any]]] = [[] for _ in range(subjects)]
+    work = functools.partial(_write_subject, out=out, poses=poses, seed=seed, topology=topology)
+    with tqdm(total=subjects, desc="characters", unit="subject", disable=not progress) as bar:
+        for outcome in engine.map(work, range(subjects), bar.update):
+            if outcome.error is not None:
+                raise RuntimeError(f"subject {outcome.index} was lost: {outcome.error}; rerun "
+                                   "to resume (written meshes are kept)")
+            per_subject[outcome.index] = outcome.value
+            if not engine.live_progress:
                 bar.update()
+    rows = [row for subject_rows in per_subject for row in subject_rows]
     metadata = out / METADATA_FILE
     with atomic_path(metadata) as partial:
         pq.write_table(table_from_rows(rows, KIND), partial)

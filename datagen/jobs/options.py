@@ -1,12 +1,32 @@
-"""Command-line options every runner-backed stage shares (splits, sharding, workers)."""
+"""Command-line options every runner-backed stage shares (splits, sharding, engine)."""
 
 from __future__ import annotations
 
 import argparse
 
+from datagen.jobs.engines import ENGINES, Engine, make_engine
+
+
+def add_engine_options(parser: argparse.ArgumentParser) -> None:
+    """Add --engine, --address and --workers."""
+    parser.add_argument("--engine", choices=ENGINES, default="local",
+                        help="local: this machine's processes (--workers); ray: one Ray task "
+                        "per work unit (default: %(default)s)")
+    parser.add_argument("--address", default=None,
+                        help="Ray cluster address (with --engine ray; default: start a local "
+                        "cluster of this machine's CPUs)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local worker processes (with --engine local)")
+
+
+def engine_from_args(args: argparse.Namespace) -> Engine:
+    """The engine that --engine, --address and --workers name."""
+    return make_engine(args.engine, workers=args.workers, address=args.address)
+
 
 def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:
-    """Add --split-by, --split-fractions, --shard-size, --workers, --retry-failed, --quiet."""
+    """Add --split-by, --split-fractions, --shard-size, the engine options, --retry-failed,
+    --quiet."""
     parser.add_argument("--split-by", choices=("auto", "subject", "stem", "source"),
                         default="auto", help="group key kept within one split; auto = subject "
                         "when a characters metadata table is present, else the file stem")
@@ -14,7 +34,7 @@ def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:
                         metavar=("TRAIN", "VAL", "TEST"), help="default: 0.8 0.1 0.1")
     parser.add_argument("--shard-size", type=int, default=shard_size,
                         help=f"meshes per shard (default {shard_size})")
-    parser.add_argument("--workers", type=int, default=1, help="local worker processes")
+    add_engine_options(parser)
     parser.add_argument("--retry-failed", action="store_true",
                         help="recompute committed units that had failures")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -10,14 +10,11 @@ parameter or schema version makes new ones. The manifest that records committed 
 from __future__ import annotations
 
 import fcntl
+import functools
 import hashlib
 import json
-import multiprocessing as mp
-import threading
 import time
 from collections.abc import Callable, Iterator
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +26,7 @@ from tqdm import tqdm
 
 import schemas
 from datagen.geometry.errors import InputError
+from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
 
 FAILURES = "failures.parquet"
@@ -167,16 +165,9 @@ def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
     return units
 
 
-_progress_queue: Any = None
-
-
-def _init_worker(queue: Any) -> None:
-    global _progress_queue
-    _progress_queue = queue
-
-
 def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
-    """Process a unit's inputs and write its shards; runs in a worker process or in-process."""
+    """Process a unit's inputs and write its shards: the task an engine runs, in-process or in
+    a worker; returns the unit's manifest record."""
     rows: Rows = {kind: [] for kind in stage.outputs}
     failures = []
     params = stage.call_params()
@@ -191,8 +182,7 @@ def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
         except Exception as exc:  # one broken input must never stop the batch
             failures.append(failure_row(stage.name, item.source, item.sha256, "unexpected", exc,
                                         unit.key))
-        if _progress_queue is not None:
-            _progress_queue.put(1)
+        report_progress(1)
     shards = {}
     for kind in stage.outputs:
         if rows[kind]:
@@ -246,56 +236,6 @@ def _write_failures(out: Path, failures: list[dict[str, Any]]) -> None:
         pq.write_table(table, partial)
 
 
-def _iterate_units(
-    pending: list[Unit], stage: Stage, out: Path, workers: int, bar: tqdm
-) -> Iterator[dict[str, Any]]:
-    """Run pending units in-process (one worker) or on a local process pool."""
-    if workers <= 1:
-        global _progress_queue
-        for unit in pending:
-            _progress_queue = _LocalProgress(bar)
-            try:
-                yield _execute_unit(stage, unit, out)
-            finally:
-                _progress_queue = None
-        return
-    context = mp.get_context("spawn")
-    queue = context.Manager().Queue()
-    drainer = threading.Thread(target=_drain, args=(queue, bar), daemon=True)
-    drainer.start()
-    try:
-        with ProcessPoolExecutor(workers, mp_context=context, initializer=_init_worker,
-                                 initargs=(queue,)) as pool:
-            futures = {pool.submit(_execute_unit, stage, unit, out) for unit in pending}
-            while futures:
-                done, futures = wait(futures, return_when=FIRST_COMPLETED)
-                for future in done:
-                    yield future.result()
-    except BrokenProcessPool as exc:
-        raise RuntimeError(
-            "a worker process died (out of memory or a native crash); committed units are "
-            "kept: rerun the same command to resume"
-        ) from exc
-    finally:
-        queue.put(None)
-        drainer.join(timeout=5)
-
-
-class _LocalProgress:
-    """Queue-like adapter so in-process units advance the bar directly."""
-
-    def __init__(self, bar: tqdm) -> None:
-        self.bar = bar
-
-    def put(self, count: int) -> None:
-        self.bar.update(count)
-
-
-def _drain(queue: Any, bar: tqdm) -> None:
-    while (count := queue.get()) is not None:
-        bar.update(count)
-
-
 @contextmanager
 def _exclusive(out: Path) -> Iterator[None]:
     """Hold DATA/.lock so two jobs never write one dataset; the OS drops it if we are killed."""
@@ -312,25 +252,27 @@ def run_stage(
     stage: Stage,
     items: list[InputItem],
     out: Path,
-    workers: int = 1,
+    engine: Engine | None = None,
     progress: bool = True,
     input_failures: list[dict[str, Any]] | None = None,
     retry_failed: bool = False,
     inputs_root: str = "",
 ) -> RunSummary:
-    """Run a stage over inputs into `out`, skipping committed units; never raises for one
-    bad input. Returns the summary; `out/manifest.json` lists only committed shards."""
+    """Run a stage over inputs into `out` on `engine` (default: in-process), skipping committed
+    units; never raises for one bad input. Returns the summary; `out/manifest.json` lists only
+    committed shards."""
+    out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     with _exclusive(out):
-        return _run_locked(stage, items, out, workers, progress, input_failures or [],
-                           retry_failed, inputs_root)
+        return _run_locked(stage, items, out, engine or LocalEngine(), progress,
+                           input_failures or [], retry_failed, inputs_root)
 
 
 def _run_locked(
     stage: Stage,
     items: list[InputItem],
     out: Path,
-    workers: int,
+    engine: Engine,
     progress: bool,
     input_failures: list[dict[str, Any]],
     retry_failed: bool,
@@ -351,14 +293,24 @@ def _run_locked(
     manifest = new_manifest(stage, items, inputs_root, committed)
     write_manifest(out, manifest)
     summary = RunSummary(units=len(units), skipped=len(units) - len(pending))
+    lost: list[dict[str, Any]] = []
     total = sum(len(unit.items) for unit in pending)
     with tqdm(total=total, desc=stage.name, unit="input", disable=not progress,
               dynamic_ncols=True) as bar:
-        for record in _iterate_units(pending, stage, out, workers, bar):
-            committed[record["key"]] = record
-            write_manifest(out, manifest)
-            summary.computed += 1
-            for failure in record["failures"]:
+        work = functools.partial(_execute_unit, stage, out=out)
+        for outcome in engine.map(work, pending, bar.update):
+            unit = pending[outcome.index]
+            if not engine.live_progress:
+                bar.update(len(unit.items))
+            if outcome.error is not None:
+                lost += _lost_unit(stage, unit, outcome.error)
+                failures = lost[-len(unit.items):]
+            else:
+                committed[unit.key] = outcome.value
+                write_manifest(out, manifest)
+                summary.computed += 1
+                failures = outcome.value["failures"]
+            for failure in failures:
                 bar.write(f"FAILED {failure['source']} [{failure['step']}] "
                           f"{failure['error_class']}: {failure['message']}")
     failures = list(input_failures)
@@ -366,10 +318,18 @@ def _run_locked(
         failures.extend(record["failures"])
         for kind, count in record["rows"].items():
             summary.rows[kind] = summary.rows.get(kind, 0) + count
+    failures += lost
     _write_failures(out, failures)
     summary.failures = failures
     summary.seconds = time.perf_counter() - start
     return summary
+
+
+def _lost_unit(stage: Stage, unit: Unit, error: BaseException) -> list[dict[str, Any]]:
+    """Failure rows for every input of a unit the engine lost; the unit stays uncommitted, so
+    the next run computes it again."""
+    return [failure_row(stage.name, item.source, item.sha256, "engine", error, unit.key)
+            for item in unit.items]
 
 
 def read_failures(out: Path) -> pa.Table:

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.geometry.meshes import MESH_EXTENSIONS
+from datagen.jobs.engines import Engine
 from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
@@ -119,7 +120,7 @@ def _print_summary(summary: RunSummary, out: Path) -> None:
         print(f"{len(summary.failures)} input(s) failed: see {out / 'failures.parquet'}")
 
 
-def _render_command(args: argparse.Namespace) -> int:
+def _render_command(args: argparse.Namespace, engine: Engine) -> int:
     job = job_from_args(args)
     items, input_failures = find_meshes(args.meshes, STAGE)
     if not items and not input_failures:
@@ -130,7 +131,7 @@ def _render_command(args: argparse.Namespace) -> int:
         print(f"FAILED {failure['source']} [{failure['step']}] {failure['message']}",
               file=sys.stderr)
     summary = run_stage(render_stage(job, args.shard_size), items, args.out,
-                        workers=args.workers, progress=not args.quiet,
+                        engine=engine, progress=not args.quiet,
                         input_failures=input_failures, retry_failed=args.retry_failed,
                         inputs_root=str(args.meshes.resolve()))
     _print_summary(summary, args.out)
@@ -163,7 +164,7 @@ def _add_render(commands: argparse._SubParsersAction) -> None:
         group = parser.add_argument_group(GROUPS[cls]) if cls in GROUPS else parser
         add_options(group, cls, specs=specs)
     add_job_options(parser, shard_size=4)
-    parser.set_defaults(func=_render_command)
+    parser.set_defaults(stage=_render_command)
 
 
 def _add_preview(commands: argparse._SubParsersAction) -> None:

@@ -1,0 +1,203 @@
+"""Workflow files: one TOML file that names a whole dataset, checked before anything runs.
+
+A workflow has a top-level `seed` (every stage's seed), an optional engine (`engine`,
+`workers`, `address`, and a `[ray]` table of the Ray engine's settings), exactly one mesh source
+(`meshes = "DIR"` relative to the file, or a `[characters]` or `[creatures]` table), the
+`[splits]` every stage shares, and a table per stage to run (`[supervise]`, `[render]`). A stage
+table's keys are that stage command's flags with underscores (`shard_size`, `views`,
+`quality`...), checked against the command's own parser, so a flag and its key never disagree.
+Every problem is one line naming the file and the key or path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from datagen.jobs.engines import ENGINES
+
+SOURCES = ("characters", "creatures")
+STAGES = ("supervise", "render")
+# Flags a workflow sets itself: per stage from `seed`, `[splits]`, the engine and the layout.
+RESERVED = {"help", "out", "meshes", "seed", "split_by", "split_fractions", "engine",
+            "address", "workers", "retry_failed", "quiet"}
+RAY_KEYS = {"num_cpus": int, "cpus_per_unit": float, "max_retries": int,
+            "unit_timeout": float, "in_flight": int}
+TOP_KEYS = {"seed", "engine", "workers", "address", "meshes", "splits", "ray", *SOURCES,
+            *STAGES}
+SPLIT_KEYS = {"by": str, "fractions": list}
+TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
+              list: "a list", dict: "a table"}
+
+
+class WorkflowError(ValueError):
+    """A workflow file that cannot run: the message names the file and the key or path."""
+
+
+@dataclass(frozen=True)
+class Workflow:
+    """A checked workflow: the stage command lines it stands for, in order.
+
+    `source` is the mesh source's command line (None with a mesh directory), `stages` the
+    supervise and render command lines by stage name; none of them holds the `--meshes` and
+    `--out` folders or the engine flags, which `workflows.execute` adds.
+    """
+
+    path: Path
+    seed: int
+    engine: str = "local"
+    workers: int = 1
+    address: str | None = None
+    ray: dict[str, Any] = field(default_factory=dict)
+    meshes: Path | None = None
+    source: tuple[str, list[str]] | None = None
+    stages: dict[str, list[str]] = field(default_factory=dict)
+
+
+def load_workflow(path: Path) -> Workflow:
+    """Read and check a workflow file; raises WorkflowError with one line per problem kind."""
+    path = Path(path)
+    if not path.is_file():
+        raise WorkflowError(f"workflow file {path} does not exist")
+    try:
+        document = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise WorkflowError(f"{path}: not valid TOML: {exc}") from exc
+    return check_workflow(document, path)
+
+
+def check_workflow(document: dict[str, Any], path: Path) -> Workflow:
+    """A Workflow from a parsed TOML document (`path` names it in errors and anchors `meshes`)."""
+    where = path.name
+    _known(document, TOP_KEYS, where, "")
+    if "seed" not in document:
+        raise WorkflowError(f"{where}: missing key 'seed' (every random draw flows from it)")
+    seed = _typed(document, "seed", int, where, "")
+    if seed < 0:
+        raise WorkflowError(f"{where}: seed must be non-negative, got {seed}")
+    engine = _typed(document, "engine", str, where, "", "local")
+    if engine not in ENGINES:
+        raise WorkflowError(f"{where}: engine must be one of {', '.join(ENGINES)}, got "
+                            f"{engine!r}")
+    ray_options = _typed(document, "ray", dict, where, "", {})
+    _known(ray_options, set(RAY_KEYS), where, "ray.")
+    for key, kind in RAY_KEYS.items():
+        _typed(ray_options, key, kind, where, "ray.", None)
+    meshes, source = _mesh_source(document, path, seed)
+    split_args = _split_args(_typed(document, "splits", dict, where, "", {}), where)
+    stages = {}
+    for stage in STAGES:
+        if stage in document:
+            table = _typed(document, stage, dict, where, "")
+            stages[stage] = [*_flags(stage, table, where), "--seed", str(seed), *split_args]
+    if not stages and source is None:
+        raise WorkflowError(f"{where}: nothing to run: add a [supervise] or [render] table")
+    return Workflow(path, seed, engine, _typed(document, "workers", int, where, "", 1),
+                    _typed(document, "address", str, where, "", None), ray_options, meshes,
+                    source, stages)
+
+
+def _mesh_source(document: dict[str, Any], path: Path,
+                 seed: int) -> tuple[Path | None, tuple[str, list[str]] | None]:
+    where = path.name
+    given = [key for key in ("meshes", *SOURCES) if key in document]
+    if len(given) != 1:
+        raise WorkflowError(f"{where}: give exactly one mesh source (meshes = \"DIR\", "
+                            f"[characters] or [creatures]), found {given or 'none'}")
+    if given[0] == "meshes":
+        folder = (path.parent / _typed(document, "meshes", str, where, "")).resolve()
+        if not folder.is_dir():
+            raise WorkflowError(f"{where}: meshes: no directory {folder}")
+        return folder, None
+    name = given[0]
+    table = _typed(document, name, dict, where, "")
+    return None, (name, [*_flags(name, table, where), "--seed", str(seed)])
+
+
+def _split_args(table: dict[str, Any], where: str) -> list[str]:
+    _known(table, set(SPLIT_KEYS), where, "splits.")
+    args = []
+    if "by" in table:
+        args += ["--split-by", _typed(table, "by", str, where, "splits.")]
+    if "fractions" in table:
+        fractions = _typed(table, "fractions", list, where, "splits.")
+        if len(fractions) != 3 or not all(_is(v, float) for v in fractions):
+            raise WorkflowError(f"{where}: splits.fractions must be three numbers (train, val, "
+                                f"test), got {fractions!r}")
+        args += ["--split-fractions", *map(str, fractions)]
+    return args
+
+
+def _flags(command: str, table: dict[str, Any], where: str) -> list[str]:
+    """The command-line flags of `command` that a stage table stands for, type-checked
+    against the command's own parser."""
+    actions = {a.dest: a for a in _subparser(command)._actions if a.dest not in RESERVED}
+    _known(table, set(actions), where, f"{command}.")
+    args: list[str] = []
+    for key, value in table.items():
+        args += _flag(actions[key], value, f"{where}: {command}.{key}")
+    return args
+
+
+def _flag(action: argparse.Action, value: Any, name: str) -> list[str]:
+    flag = action.option_strings[-1]
+    if isinstance(action, argparse._StoreTrueAction):
+        if not isinstance(value, bool):
+            raise WorkflowError(f"{name} must be true or false, got {value!r}")
+        return [flag] if value else []
+    kind = action.type if action.type in (int, float) else str
+    if action.nargs is None:
+        values = [value]
+    else:
+        count = action.nargs if isinstance(action.nargs, int) else None
+        if not isinstance(value, list) or not value or (count and len(value) != count):
+            raise WorkflowError(f"{name} must be a list of {count or 'one or more'} values, "
+                                f"got {value!r}")
+        values = value
+    for element in values:
+        if not _is(element, kind):
+            raise WorkflowError(f"{name} must be {TYPE_NAMES[kind]}, got {element!r}")
+        if action.choices is not None and element not in action.choices:
+            raise WorkflowError(f"{name} must be one of {', '.join(map(str, action.choices))}, "
+                                f"got {element!r}")
+    return [flag, *map(str, values)]
+
+
+def _subparser(command: str) -> argparse.ArgumentParser:
+    from datagen.cli import build_parser
+
+    commands = next(a for a in build_parser()._actions
+                    if isinstance(a, argparse._SubParsersAction))
+    return commands.choices[command]
+
+
+def _is(value: Any, kind: type) -> bool:
+    """TOML's types as the CLI reads them: an integer is a number, a bool is neither."""
+    if isinstance(value, bool):
+        return kind is bool
+    if kind is float:
+        return isinstance(value, int | float)
+    return isinstance(value, kind)
+
+
+def _known(table: dict[str, Any], allowed: set[str], where: str, prefix: str) -> None:
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        hint = (f"allowed: {', '.join(sorted(allowed))}" if len(allowed) <= 12 else
+                f"the keys are `datagen {prefix.rstrip('.')} --help`'s flags with underscores")
+        raise WorkflowError(f"{where}: unknown key '{prefix}{unknown[0]}' ({hint})")
+
+
+def _typed(table: dict[str, Any], key: str, kind: type, where: str, prefix: str,
+           default: Any = ...) -> Any:
+    if key not in table:
+        if default is ...:
+            raise WorkflowError(f"{where}: missing key '{prefix}{key}'")
+        return default
+    value = table[key]
+    if not _is(value, kind):
+        raise WorkflowError(f"{where}: {prefix}{key} must be {TYPE_NAMES[kind]}, got {value!r}")
+    return value
