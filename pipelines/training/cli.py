@@ -1,9 +1,12 @@
-"""`train`: fit the Laplacian network to `datagen supervise` shards.
+"""`train`: fit the Laplacian network to `datagen supervise` shards (`train laplacian`, or
+`train` with no subcommand) or the image reconstructor to `datagen render` shards
+(`train recon`; see `train recon --help`).
 
 Examples
 --------
   train --shards DATA/supervision --out runs/small --config small --device cpu
-  train --shards DATA/supervision --out runs/small --resume
+  train laplacian --shards DATA/supervision --out runs/small --resume
+  train recon --shards DATA/render --out runs/recon --config cpu --threads 1
   torchrun --nproc_per_node 4 -m pipelines.training.cli --shards DATA/supervision \\
       --out runs/paper --device cuda --workers 4
 """
@@ -27,13 +30,15 @@ from pipelines.training.loop import train
 from pipelines.training.presets import PRESETS, preset
 from schemas.options import add_options, option_values
 
+RECON, LAPLACIAN = "recon", "laplacian"
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `train` command line: model and training flags come from the option fields of
-    ModelConfig and TrainConfig (and override the preset only when given), execution flags
-    from RunOptions."""
+
+def build_parser(prog: str = "train") -> argparse.ArgumentParser:
+    """The Laplacian trainer's command line: model and training flags come from the option
+    fields of ModelConfig and TrainConfig (and override the preset only when given), execution
+    flags from RunOptions."""
     parser = argparse.ArgumentParser(
-        prog="train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--shards", type=Path, required=True,
                         help="DATA/supervision folder written by `datagen supervise`")
@@ -69,7 +74,19 @@ def resolve_configs(args: argparse.Namespace) -> tuple[ModelConfig, TrainConfig]
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `train` console script; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == [RECON]:
+        from pipelines.training.recon_cli import recon_main
+
+        return recon_main(argv[1:])
+    if argv[:1] == [LAPLACIAN]:
+        return laplacian_main(argv[1:], prog=f"train {LAPLACIAN}")
+    return laplacian_main(argv)
+
+
+def laplacian_main(argv: Sequence[str], prog: str = "train") -> int:
+    """`train laplacian` (and `train` without a subcommand); returns the exit status."""
+    args = build_parser(prog).parse_args(argv)
     if args.threads:
         torch.set_num_threads(args.threads)
     run = option_values(args, RunOptions)

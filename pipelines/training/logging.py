@@ -18,8 +18,9 @@ class MetricsLog:
     one uninterrupted run.
     """
 
-    def __init__(self, out: Path, resume_step: int | None, enabled: bool) -> None:
-        self.enabled = enabled
+    def __init__(self, out: Path, resume_step: int | None, enabled: bool,
+                 columns: tuple[str, ...] = LOG_FIELDS) -> None:
+        self.enabled, self.columns = enabled, columns
         self.path = out / "metrics.csv"
         self.tensorboard = None
         if not enabled:
@@ -29,7 +30,7 @@ class MetricsLog:
             with open(self.path, newline="") as handle:
                 kept = [r for r in csv.DictReader(handle) if int(r["step"]) <= resume_step]
         with open(self.path, "w", newline="") as handle:
-            writer = csv.DictWriter(handle, LOG_FIELDS)
+            writer = csv.DictWriter(handle, self.columns)
             writer.writeheader()
             writer.writerows(kept)
         with contextlib.suppress(ImportError):
@@ -38,11 +39,12 @@ class MetricsLog:
             self.tensorboard = SummaryWriter(str(out / "tensorboard"))
 
     def write(self, row: dict[str, Any]) -> None:
-        """Append one row (fields of LOG_FIELDS; missing ones stay empty)."""
+        """Append one row (fields of `columns`; missing ones stay empty)."""
         if not self.enabled:
             return
         with open(self.path, "a", newline="") as handle:
-            csv.DictWriter(handle, LOG_FIELDS).writerow({k: row.get(k, "") for k in LOG_FIELDS})
+            csv.DictWriter(handle, self.columns).writerow({k: row.get(k, "")
+                                                           for k in self.columns})
         if self.tensorboard is not None:
             for key, value in row.items():
                 if isinstance(value, float) and key not in ("epoch", "step"):

@@ -12,11 +12,8 @@ adds make GPU runs reproducible only up to rounding).
 
 from __future__ import annotations
 
-import contextlib
 import math
-import signal
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from functools import partial
 from pathlib import Path
@@ -35,6 +32,10 @@ from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
 from pipelines.training import distributed
 from pipelines.training.config import RunOptions, TrainConfig, build_optimizer, build_schedule
+from pipelines.training.control import deterministic as _deterministic
+from pipelines.training.control import rng_state as _rng_state
+from pipelines.training.control import set_rng_state as _set_rng_state
+from pipelines.training.control import stop_on_signals as _stop_on_signals
 from pipelines.training.logging import MetricsLog
 
 
@@ -72,51 +73,6 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
         "progress": asdict(progress),
         "rng": rng_states,
     })
-
-
-def _rng_state() -> dict[str, Any]:
-    state: dict[str, Any] = {"torch": torch.get_rng_state()}
-    if torch.cuda.is_available():
-        state["cuda"] = torch.cuda.get_rng_state_all()
-    return state
-
-
-def _set_rng_state(state: dict[str, Any]) -> None:
-    torch.set_rng_state(state["torch"])
-    if "cuda" in state and torch.cuda.is_available():
-        torch.cuda.set_rng_state_all(state["cuda"])
-
-
-@contextlib.contextmanager
-def _deterministic(enabled: bool) -> Iterator[None]:
-    """Deterministic kernels for the duration of a run, restoring the caller's setting."""
-    before = torch.are_deterministic_algorithms_enabled()
-    warn_only = torch.is_deterministic_algorithms_warn_only_enabled()
-    torch.use_deterministic_algorithms(enabled, warn_only=True)
-    try:
-        yield
-    finally:
-        torch.use_deterministic_algorithms(before, warn_only=warn_only)
-
-
-@contextlib.contextmanager
-def _stop_on_signals() -> Iterator[dict[str, bool]]:
-    """Turn SIGINT/SIGTERM into a flag checked between steps, so a stop never lands inside an
-    optimizer update (outside the main thread, signals stay as they are)."""
-    flag = {"stop": False}
-
-    def request_stop(signum: int, frame: Any) -> None:
-        flag["stop"] = True
-
-    previous = {}
-    with contextlib.suppress(ValueError):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            previous[sig] = signal.signal(sig, request_stop)
-    try:
-        yield flag
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
 
 
 def _mean_terms(sums: dict[str, float], count: float) -> dict[str, float]:

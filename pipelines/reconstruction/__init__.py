@@ -1,0 +1,1 @@
+"""The pixel-aligned implicit reconstructor (PIFu shape + Tex-PIFu texture) and its tools."""

@@ -1,0 +1,154 @@
+"""What a reconstructor is built and trained with, and the named presets of `train recon`.
+
+`ReconModelConfig` fixes the architecture and the input (crop size and margin), so inference
+reads it from the checkpoint and crops user images exactly as training cropped renders.
+`ReconTrainConfig` holds everything else that changes what a run learns. Both are stored as
+JSON in every checkpoint; their option fields are `train recon`'s flags.
+
+Presets:
+- "paper": PIFu's sizes (512 x 512 input, 4 stacked hourglasses of depth 2 and width 256, the
+  MLP 257-1024-512-256-128-1 with skips, 5,000 query points per view) and Tex-PIFu's texture
+  branch (its own image filter, RGB at 5,000 jittered surface points), for a GPU.
+- "cpu": 256 x 256 input, one hourglass of width 48, a 128-64-32 MLP and 1,024 query points
+  per view, sized to train on a few hundred views in about an hour on 1-2 CPU cores.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from typing import Any
+
+from pipelines.reconstruction.crop import DEFAULT_MARGIN
+from schemas.options import option
+
+VIEW_FILTERS = ("orthographic", "all")
+
+
+class _JsonConfig:
+    """JSON round trip shared by both configs (checkpoints store them as JSON)."""
+
+    def to_json(self) -> str:
+        """The config as a JSON string."""
+        return json.dumps(asdict(self), sort_keys=True)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Any:
+        """Rebuild from field values (lists back to tuples); unknown fields are an error."""
+        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
+
+
+@dataclass(frozen=True)
+class ReconModelConfig(_JsonConfig):
+    """Architecture and input of the reconstructor.
+
+    Attributes
+    ----------
+    image_size, crop_margin
+        Side of the square network input, and the share of the mask's longer side added
+        around it when cropping (`pipelines.reconstruction.crop`).
+    stem_channels, channels, stacks, depth, feature_dim
+        Image filter: a 7x7 stride-2 stem, a pooling stage (features at 1/4 resolution),
+        `stacks` hourglasses of `depth` levels and `channels` width, each ending in a
+        `feature_dim` map (intermediate supervision on every stack).
+    mlp_widths
+        Hidden widths of the occupancy MLP on [feature, z] (input skips into every layer).
+    texture_channels, texture_stacks, texture_feature_dim, texture_mlp_widths
+        Tex-PIFu's branch: its own filter and an MLP on [texture feature, frozen shape
+        feature, z] to RGB.
+    """
+
+    image_size: int = field(default=512, metadata=option("network input side in pixels"))
+    crop_margin: float = field(default=DEFAULT_MARGIN, metadata=option(
+        "share of the mask's longer side added around it when cropping"))
+    stem_channels: int = 64
+    channels: int = field(default=256, metadata=option("hourglass width"))
+    stacks: int = field(default=4, metadata=option("stacked hourglasses"))
+    depth: int = field(default=2, metadata=option("levels per hourglass"))
+    feature_dim: int = field(default=256, metadata=option("pixel-aligned feature size"))
+    mlp_widths: tuple[int, ...] = field(default=(1024, 512, 256, 128),
+                                        metadata=option("occupancy MLP hidden widths"))
+    texture_channels: int = 256
+    texture_stacks: int = 1
+    texture_feature_dim: int = 256
+    texture_mlp_widths: tuple[int, ...] = (1024, 512, 256, 128)
+
+    def __post_init__(self) -> None:
+        if self.image_size < 16 or self.image_size % 4:
+            raise ValueError("image_size must be a multiple of 4 and at least 16")
+        if self.image_size // 4 < 2 ** self.depth:
+            raise ValueError(f"an hourglass of depth {self.depth} needs image_size >= "
+                             f"{4 * 2 ** self.depth}")
+        if min(self.stacks, self.depth, self.texture_stacks) < 1:
+            raise ValueError("stacks, depth and texture_stacks must be at least 1")
+        if not 0.0 <= self.crop_margin <= 2.0:
+            raise ValueError("crop_margin must lie in [0, 2]")
+
+
+@dataclass(frozen=True)
+class ReconTrainConfig(_JsonConfig):
+    """Everything besides the architecture that changes what a `train recon` run learns.
+
+    Attributes
+    ----------
+    epochs, batch_size, lr, weight_decay, grad_clip
+        Passes over the train views, views per batch, Adam's settings, max gradient norm
+        (0: off); the learning rate decays polynomially (power 0.9) over the run.
+    query_points, surface_points
+        Per view and step: labelled query points drawn from the mesh's stored samples (the
+        occupancy loss) and coloured surface points (the texture loss).
+    surface_jitter
+        Standard deviation of the Gaussian offset of the texture points, in bounding radii
+        (Tex-PIFu defines colour near the surface, not only on it).
+    lambda_texture
+        Weight of the texture L1 term; the texture branch sees the shape features detached,
+        so the term never changes the shape network (Tex-PIFu's frozen encoder).
+    views
+        "orthographic": train on the orthographic views only (the inference camera); "all".
+    shuffle_buffer
+        Views in the streaming shuffle buffer.
+    seed
+        Seeds initialization and the data order and draws.
+    """
+
+    epochs: int = field(default=100, metadata=option("passes over the train views"))
+    batch_size: int = field(default=4, metadata=option("views per batch"))
+    lr: float = field(default=1e-3, metadata=option("Adam's initial learning rate"))
+    weight_decay: float = field(default=0.0, metadata=option("Adam's L2 penalty"))
+    grad_clip: float = field(default=0.0, metadata=option("max gradient norm (0: off)"))
+    query_points: int = field(default=5000, metadata=option("occupancy points per view"))
+    surface_points: int = field(default=5000, metadata=option("texture points per view"))
+    surface_jitter: float = field(default=0.01, metadata=option(
+        "texture point offset sigma in bounding radii"))
+    lambda_texture: float = field(default=1.0, metadata=option("weight of the texture L1"))
+    views: str = field(default="orthographic", metadata=option(
+        "views to train on", choices=VIEW_FILTERS))
+    shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
+    seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
+
+    def __post_init__(self) -> None:
+        if min(self.epochs, self.batch_size, self.query_points, self.surface_points) < 1:
+            raise ValueError("epochs, batch_size and the point counts must be at least 1")
+        if self.views not in VIEW_FILTERS:
+            raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
+
+
+CPU_MODEL = ReconModelConfig(image_size=256, stem_channels=32, channels=48, stacks=1, depth=2,
+                             feature_dim=48, mlp_widths=(128, 64, 32), texture_channels=32,
+                             texture_feature_dim=32, texture_mlp_widths=(64, 32))
+RECON_PRESETS: dict[str, tuple[ReconModelConfig, ReconTrainConfig]] = {
+    "paper": (ReconModelConfig(), ReconTrainConfig()),
+    "cpu": (CPU_MODEL, replace(ReconTrainConfig(), epochs=30, batch_size=4, lr=1e-3,
+                               query_points=1024, surface_points=512)),
+}
+
+
+def recon_preset(name: str) -> tuple[ReconModelConfig, ReconTrainConfig]:
+    """The (model, training) configs of a named preset."""
+    if name not in RECON_PRESETS:
+        raise ValueError(f"unknown config {name!r}; choose one of {sorted(RECON_PRESETS)}")
+    return RECON_PRESETS[name]

@@ -1,0 +1,327 @@
+"""Streaming `datagen render` shards into reconstructor batches.
+
+One training example is one rendered view: its image and mask cropped to the object
+(`pipelines.reconstruction.crop`), and points drawn from its mesh's `recon_samples` row (the
+labelled query points and the coloured surface points), all in the view's normalized crop
+frame. Views are indexed once (split, projection); each epoch fixes from the seed an order of
+row groups, of views inside them and of a shuffle buffer, and every batch draws its points from
+its own generator `[seed, epoch, batch]`, so the batches never depend on the worker count and a
+resumed run sees the same ones.
+"""
+
+from __future__ import annotations
+
+import io
+from collections import OrderedDict
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import torch
+from PIL import Image
+from torch import Tensor
+from torch.utils.data import IterableDataset, get_worker_info
+
+import schemas
+from datagen.render.cameras import Camera
+from pipelines.data.stream import buffer_shuffle
+from pipelines.reconstruction.crop import (
+    CropBox,
+    crop_box,
+    crop_camera,
+    crop_image,
+    object_mask,
+    to_ndc,
+)
+from schemas.conventions import check_split
+
+RENDER, SAMPLES = "render", "recon_samples"
+INDEX_COLUMNS = ["sample_id", "source_sha256", "split", "projection"]
+VIEW_COLUMNS = ["sample_id", "source_sha256", "image_png", "mask_png", "projection", "width",
+                "height", "K", "world_to_camera", "near", "far", "azimuth_deg",
+                "elevation_deg", "distance", "fill", "target", "fov_deg", "ortho_half_height"]
+SAMPLE_COLUMNS = ["source_sha256", "radius", "query_points", "occupancy", "surface_points",
+                  "surface_rgb"]
+# Tags keep the seed sequences of the random choices apart (see pipelines.data.stream).
+_ORDER, _BUFFER, _BATCH = 11, 12, 13
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """An 8-bit image from PNG bytes."""
+    return np.asarray(Image.open(io.BytesIO(data)))
+
+
+def camera_from_row(row: dict[str, Any]) -> Camera:
+    """The Camera a render row was taken with."""
+    return Camera(row["projection"], int(row["width"]), int(row["height"]),
+                  np.asarray(row["K"], dtype=np.float64).reshape(3, 3),
+                  np.asarray(row["world_to_camera"], dtype=np.float64).reshape(4, 4),
+                  row["near"], row["far"], row["azimuth_deg"], row["elevation_deg"],
+                  row["distance"], row["fill"], np.asarray(row["target"], dtype=np.float64),
+                  row["fov_deg"], row["ortho_half_height"])
+
+
+def network_input(premultiplied: np.ndarray, coverage: np.ndarray, box: CropBox,
+                  size: int) -> np.ndarray:
+    """The network's input (4, size, size) float32: RGB premultiplied by coverage (the object
+    over black, as renders are) and the coverage, both in [0, 1], cropped to `box`."""
+    stacked = np.dstack([np.asarray(premultiplied, dtype=np.float32) / 255.0,
+                         np.asarray(coverage, dtype=np.float32)])
+    return np.ascontiguousarray(crop_image(stacked, box, size).transpose(2, 0, 1))
+
+
+def view_input(row: dict[str, Any], size: int, margin: float) -> tuple[np.ndarray, Camera,
+                                                                       Camera]:
+    """A render row's network input, its camera and the camera of its crop."""
+    coverage = decode_png(row["mask_png"]).astype(np.float32) / 255.0
+    mask = object_mask(decode_png(row["mask_png"]))
+    if not mask.any():
+        raise ValueError(f"render view {row['sample_id']} shows no object (empty mask)")
+    box = crop_box(mask, margin)
+    camera = camera_from_row(row)
+    return (network_input(decode_png(row["image_png"]), coverage, box, size), camera,
+            crop_camera(camera, box, size))
+
+
+def find_shards(directory: Path, kind: str) -> list[Path]:
+    """The Parquet shards of a `DATA/<kind>` folder, in name order."""
+    directory = Path(directory)
+    shards = sorted(directory.glob("*.parquet")) if directory.is_dir() else []
+    if not shards:
+        raise ValueError(f"no {kind} shards (*.parquet) in {directory}; run `datagen render` "
+                         "first")
+    return shards
+
+
+@dataclass(frozen=True)
+class ViewGroup:
+    """The chosen views inside one Parquet row group of a render shard."""
+
+    path: Path
+    index: int
+    rows: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class ReconIndex:
+    """The views of one split and where each mesh's samples row lives."""
+
+    groups: tuple[ViewGroup, ...]
+    samples: dict[str, tuple[Path, int, int]]
+
+    @property
+    def n_views(self) -> int:
+        return sum(len(g.rows) for g in self.groups)
+
+
+def index_views(render_dir: Path, split: str, views: str = "orthographic",
+                samples_dir: Path | None = None) -> ReconIndex:
+    """Check every shard's contract and list the views of `split` (orthographic ones only
+    unless `views` is "all") whose mesh has a samples row; samples default to the sibling
+    `recon_samples` folder."""
+    check_split(split)
+    samples_dir = samples_dir or Path(render_dir).parent / SAMPLES
+    samples: dict[str, tuple[Path, int, int]] = {}
+    for path in find_shards(samples_dir, SAMPLES):
+        file = pq.ParquetFile(path)
+        schemas.check_version(file.schema_arrow, SAMPLES, where=str(path))
+        for group in range(file.num_row_groups):
+            shas = file.read_row_group(group, columns=["source_sha256"]).column(0).to_pylist()
+            samples.update({sha: (path, group, row) for row, sha in enumerate(shas)})
+    groups = []
+    for path in find_shards(render_dir, RENDER):
+        file = pq.ParquetFile(path)
+        schemas.check_version(file.schema_arrow, RENDER, where=str(path))
+        for group in range(file.num_row_groups):
+            table = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
+            rows = tuple(i for i, r in enumerate(table) if r["split"] == split
+                         and (views == "all" or r["projection"] == views)
+                         and r["source_sha256"] in samples)
+            if rows:
+                groups.append(ViewGroup(path, group, rows))
+    return ReconIndex(tuple(groups), samples)
+
+
+@dataclass
+class ReconBatch:
+    """Views (B) with their inputs (B, 4, S, S), query points (B, N, 3) in each view's
+    normalized frame with occupancy (B, N), and texture points (B, M, 3) with RGB (B, M, 3)."""
+
+    sample_ids: list[str]
+    images: Tensor
+    points: Tensor
+    occupancy: Tensor
+    surface: Tensor
+    colours: Tensor
+
+    def _map(self, fn: Callable[[Tensor], Tensor]) -> ReconBatch:
+        return ReconBatch(**{f.name: fn(v) if isinstance(v := getattr(self, f.name), Tensor)
+                             else v for f in fields(self)})
+
+    def to(self, device: torch.device | str) -> ReconBatch:
+        """The batch on `device`."""
+        return self._map(lambda t: t.to(device, non_blocking=True))
+
+    def pin_memory(self) -> ReconBatch:
+        """The batch in pinned host memory (DataLoader calls this with pin_memory=True)."""
+        return self._map(lambda t: t.pin_memory())
+
+
+class _Rows:
+    """A table's rows as dicts, list columns as NumPy arrays ([n] or [n, width]) sliced from
+    one flat buffer instead of Python lists."""
+
+    def __init__(self, table: pa.Table) -> None:
+        self.n = table.num_rows
+        self.plain: dict[str, list[Any]] = {}
+        self.arrays: dict[str, tuple[np.ndarray, np.ndarray, int]] = {}
+        for name in table.column_names:
+            column = table.column(name).combine_chunks()
+            if pa.types.is_list(column.type) or pa.types.is_fixed_size_list(column.type):
+                if pa.types.is_list(column.type):
+                    offsets, child = column.offsets.to_numpy(), column.values
+                else:
+                    offsets = np.arange(self.n + 1) * column.type.list_size
+                    child = column.flatten()
+                width = 1
+                if pa.types.is_fixed_size_list(child.type):
+                    width, child = child.type.list_size, child.flatten()
+                self.arrays[name] = (offsets, child.to_numpy(zero_copy_only=False), width)
+            else:
+                self.plain[name] = column.to_pylist()
+
+    def __getitem__(self, row: int) -> dict[str, Any]:
+        values = {name: column[row] for name, column in self.plain.items()}
+        for name, (offsets, flat, width) in self.arrays.items():
+            part = flat[offsets[row] * width:offsets[row + 1] * width]
+            values[name] = part.reshape(-1, width) if width > 1 else part
+        return values
+
+
+class _LRU:
+    """The few most recently read row groups of a worker, decoded."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity, self.items = capacity, OrderedDict()
+
+    def get(self, key: tuple[Path, int], columns: list[str]) -> _Rows:
+        if key in self.items:
+            self.items.move_to_end(key)
+            return self.items[key]
+        path, group = key
+        self.items[key] = _Rows(pq.ParquetFile(path).read_row_group(group, columns=columns))
+        if len(self.items) > self.capacity:
+            self.items.popitem(last=False)
+        return self.items[key]
+
+
+def _draw(count: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """`n` indices of `count` items, without repeats where there are enough."""
+    return rng.choice(count, size=n, replace=count < n)
+
+
+@dataclass(frozen=True)
+class PointDraws:
+    """How many points a view gets per step and how the texture points are jittered."""
+
+    query_points: int
+    surface_points: int
+    surface_jitter: float
+
+
+def view_example(view: dict[str, Any], samples: dict[str, Any], size: int, margin: float,
+                 draws: PointDraws, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """One view's input and points (see ReconBatch), its points drawn with `rng`."""
+    image, camera, cropped = view_input(view, size, margin)
+    query = np.asarray(samples["query_points"], dtype=np.float64)
+    occupancy = np.asarray(samples["occupancy"], dtype=np.float32)
+    chosen = _draw(len(query), draws.query_points, rng)
+    surface = np.asarray(samples["surface_points"], dtype=np.float64)
+    colours = np.asarray(samples["surface_rgb"], dtype=np.float32)
+    picked = _draw(len(surface), draws.surface_points, rng)
+    jitter = rng.normal(size=(len(picked), 3)) * draws.surface_jitter * samples["radius"]
+    return {
+        "image": image,
+        "points": to_ndc(query[chosen], cropped, camera.distance).astype(np.float32),
+        "occupancy": occupancy[chosen],
+        "surface": to_ndc(surface[picked] + jitter, cropped, camera.distance).astype(np.float32),
+        "colours": colours[picked],
+    }
+
+
+class ReconStream(IterableDataset):
+    """Batches of one split's views, for a DataLoader with `batch_size=None`.
+
+    Parameters
+    ----------
+    render_dir
+        `DATA/render`; the samples are read from the sibling `DATA/recon_samples`.
+    split, views
+        Which views (see `index_views`).
+    size, margin
+        The network input's side and the crop margin (the model config's).
+    draws
+        Points per view and texture jitter.
+    batch_size, seed, shuffle, shuffle_buffer
+        Views per batch; the seed of every order and draw; shuffling of row groups, views
+        and a buffer of this many views (without shuffling, the order of the shards).
+    """
+
+    def __init__(self, render_dir: Path, split: str, size: int, margin: float,
+                 draws: PointDraws, batch_size: int, seed: int = 0, shuffle: bool = True,
+                 shuffle_buffer: int = 64, views: str = "orthographic") -> None:
+        super().__init__()
+        if batch_size < 1:
+            raise ValueError("batch_size must be at least 1")
+        self.index = index_views(render_dir, split, views)
+        self.size, self.margin, self.draws = size, margin, draws
+        self.batch_size, self.seed = batch_size, seed
+        self.shuffle, self.shuffle_buffer = shuffle, max(1, shuffle_buffer)
+        self.epoch, self.skip = 0, 0
+
+    def set_epoch(self, epoch: int, skip_batches: int = 0) -> None:
+        """Select the epoch to stream, starting after its first `skip_batches` batches."""
+        self.epoch, self.skip = epoch, skip_batches
+
+    def epoch_batches(self, epoch: int) -> list[list[tuple[int, int]]]:
+        """The epoch's batches of (view group, row) references."""
+        rng = np.random.default_rng([_ORDER, self.seed, epoch])
+        groups = self.index.groups
+        order = rng.permutation(len(groups)) if self.shuffle else np.arange(len(groups))
+        sequence = []
+        for g in order:
+            rows = rng.permutation(groups[g].rows) if self.shuffle else groups[g].rows
+            sequence += [(int(g), int(r)) for r in rows]
+        if self.shuffle:
+            sequence = buffer_shuffle(sequence, self.shuffle_buffer,
+                                      np.random.default_rng([_BUFFER, self.seed, epoch]))
+        return [sequence[i:i + self.batch_size]
+                for i in range(0, len(sequence), self.batch_size)]
+
+    def batches_per_epoch(self) -> int:
+        """Batches per epoch (the same every epoch)."""
+        return len(self.epoch_batches(0))
+
+    def __iter__(self) -> Iterator[ReconBatch]:
+        info = get_worker_info()
+        worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
+        batches = self.epoch_batches(self.epoch)
+        views, samples = _LRU(4), _LRU(8)
+        groups = self.index.groups
+        for b in range(self.skip + worker, len(batches), workers):
+            rng = np.random.default_rng([_BATCH, self.seed, self.epoch, b])
+            examples, ids = [], []
+            for g, r in batches[b]:
+                view = views.get((groups[g].path, groups[g].index), VIEW_COLUMNS)[r]
+                path, group, row = self.index.samples[view["source_sha256"]]
+                mesh = samples.get((path, group), SAMPLE_COLUMNS)[row]
+                examples.append(view_example(view, mesh, self.size, self.margin, self.draws,
+                                             rng))
+                ids.append(view["sample_id"])
+            yield ReconBatch(ids, *(torch.from_numpy(np.stack([e[k] for e in examples]))
+                                    for k in ("image", "points", "occupancy", "surface",
+                                              "colours")))

@@ -1,0 +1,225 @@
+"""Training the reconstructor from `datagen render` shards (`train recon`), on one device.
+
+The run directory and its habits are the Laplacian trainer's: `last.pt` (every
+`checkpoint_every` steps, at epoch ends, on SIGINT/SIGTERM and at `max_steps`), `best.pt`
+(lowest validation loss, or training loss without a validation split), `metrics.csv`.
+Checkpoints are weights-only; resuming restores parameters, optimizer, schedule, RNG state and
+the position in the epoch's fixed batch order, so a resumed run ends with the same parameters
+as one that never stopped (bit for bit on the CPU).
+
+The loss is PIFu's occupancy term (binary cross-entropy on every stack's logits, intermediate
+supervision) plus `lambda_texture` times Tex-PIFu's L1 on RGB at the texture points, whose
+gradient stops at the shape features.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import torch
+from torch import Tensor, nn
+from torch.nn import functional
+from torch.utils.data import DataLoader
+from tqdm import tqdm
+
+from pipelines.laplacian.checkpoints import check_same_config
+from pipelines.reconstruction.checkpoints import load_recon_checkpoint, save_recon_checkpoint
+from pipelines.reconstruction.config import ReconModelConfig, ReconTrainConfig
+from pipelines.reconstruction.data import PointDraws, ReconBatch, ReconStream
+from pipelines.reconstruction.model import ReconModel
+from pipelines.training.config import RunOptions
+from pipelines.training.control import deterministic, rng_state, set_rng_state, stop_on_signals
+from pipelines.training.logging import MetricsLog
+
+RECON_LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_occupancy", "loss_texture", "iou",
+                    "lr", "views_per_s", "elapsed_s")
+
+
+@dataclass
+class ReconProgress:
+    """Where a run stands: the epoch being trained, batches of it done, steps done in all."""
+
+    epoch: int = 0
+    step_in_epoch: int = 0
+    global_step: int = 0
+    best_val: float = math.inf
+
+
+@dataclass
+class ReconSummary:
+    """What `train_recon` returns: final progress, the last logged metrics and why it ended."""
+
+    progress: ReconProgress
+    train: dict[str, float] = field(default_factory=dict)
+    val: dict[str, float] = field(default_factory=dict)
+    stopped_early: bool = False
+
+
+def recon_loss(model: ReconModel, batch: ReconBatch, lambda_texture: float) -> dict[str, Tensor]:
+    """Loss terms of a batch and the occupancy IoU of the last stack at its query points."""
+    features = model.encode(batch.images)
+    logits = model.occupancy_logits(features, batch.points)
+    target = batch.occupancy.expand_as(logits)
+    occupancy = functional.binary_cross_entropy_with_logits(logits, target)
+    texture = (model.colours(features, batch.surface) - batch.colours).abs().mean()
+    inside, truth = logits[-1].detach() > 0, batch.occupancy > 0.5
+    union = (inside | truth).sum()
+    iou = (inside & truth).sum() / union if union > 0 else torch.ones(())
+    return {"loss": occupancy + lambda_texture * texture, "loss_occupancy": occupancy,
+            "loss_texture": texture, "iou": iou.float()}
+
+
+@torch.no_grad()
+def evaluate_recon(model: ReconModel, loader: DataLoader, lambda_texture: float,
+                   device: torch.device) -> dict[str, float]:
+    """Loss terms and IoU averaged over a split's views."""
+    model.eval()
+    sums: dict[str, float] = {}
+    views = 0
+    for batch in loader:
+        batch = batch.to(device)
+        for key, value in recon_loss(model, batch, lambda_texture).items():
+            sums[key] = sums.get(key, 0.0) + float(value) * len(batch.sample_ids)
+        views += len(batch.sample_ids)
+    return {k: v / max(views, 1) for k, v in sums.items()}
+
+
+def _streams(shards: Path, model_config: ReconModelConfig,
+             config: ReconTrainConfig) -> tuple[ReconStream, ReconStream | None]:
+    draws = PointDraws(config.query_points, config.surface_points, config.surface_jitter)
+    common = dict(render_dir=shards, size=model_config.image_size,
+                  margin=model_config.crop_margin, draws=draws, batch_size=config.batch_size,
+                  seed=config.seed, views=config.views)
+    train_stream = ReconStream(split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
+                               **common)
+    if train_stream.index.n_views == 0:
+        raise ValueError(f"no {config.views} train views in {shards} (render with "
+                         "`--projection orthographic`, or train with --views all)")
+    val_stream = ReconStream(split="val", shuffle=False, **common)
+    return train_stream, val_stream if val_stream.index.n_views else None
+
+
+def _loader(stream: ReconStream, options: RunOptions) -> DataLoader:
+    return DataLoader(stream, batch_size=None, num_workers=options.workers,
+                      pin_memory=options.device == "cuda")
+
+
+def _step(model: ReconModel, optimizer: torch.optim.Optimizer,
+          schedule: torch.optim.lr_scheduler.LRScheduler, batch: ReconBatch,
+          config: ReconTrainConfig) -> dict[str, float]:
+    """One optimizer step; returns the batch's terms as floats."""
+    model.train()
+    terms = recon_loss(model, batch, config.lambda_texture)
+    optimizer.zero_grad(set_to_none=True)
+    terms["loss"].backward()
+    if config.grad_clip > 0:
+        nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+    optimizer.step()
+    schedule.step()
+    return {key: float(value.detach()) for key, value in terms.items()}
+
+
+def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
+                config: ReconTrainConfig, options: RunOptions | None = None) -> ReconSummary:
+    """Train (or resume) a reconstructor on the views of `shards` (`DATA/render`); see the
+    module docstring for the run directory."""
+    options = options or RunOptions()
+    out, device = Path(out), torch.device(options.device)
+    last, best = out / "last.pt", out / "best.pt"
+    if last.exists() and not options.resume:
+        raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
+                         "choose another --out")
+    checkpoint = load_recon_checkpoint(last) if options.resume else None
+    if checkpoint is not None:
+        check_same_config(checkpoint["model_config"], model_config, "reconstructor model", last)
+        check_same_config(checkpoint["train_config"], config, "reconstructor training", last)
+    train_stream, val_stream = _streams(shards, model_config, config)
+    out.mkdir(parents=True, exist_ok=True)
+    steps_per_epoch = train_stream.batches_per_epoch()
+
+    torch.manual_seed(config.seed)
+    model = ReconModel(model_config).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
+                                 weight_decay=config.weight_decay)
+    schedule = torch.optim.lr_scheduler.PolynomialLR(
+        optimizer, total_iters=config.epochs * steps_per_epoch, power=0.9)
+    progress = ReconProgress()
+    if checkpoint is not None:
+        model.load_state_dict(checkpoint["model"])
+        optimizer.load_state_dict(checkpoint["optimizer"])
+        schedule.load_state_dict(checkpoint["schedule"])
+        progress = ReconProgress(**checkpoint["progress"])
+        set_rng_state(checkpoint["rng"])
+    log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
+                     columns=RECON_LOG_FIELDS)
+    summary = ReconSummary(progress)
+    started = time.perf_counter()
+
+    def save(path: Path) -> None:
+        save_recon_checkpoint(path, {
+            "model_config": model_config.to_json(), "train_config": config.to_json(),
+            "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+            "schedule": schedule.state_dict(), "progress": asdict(progress),
+            "rng": rng_state()})
+
+    def log_train(sums: dict[str, float], count: int, tick: float) -> dict[str, float]:
+        means = {k: v / count for k, v in sums.items()}
+        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": "train",
+                   **means, "lr": optimizer.param_groups[0]["lr"],
+                   "views_per_s": count * config.batch_size / (time.perf_counter() - tick),
+                   "elapsed_s": time.perf_counter() - started})
+        return means
+
+    with stop_on_signals() as flag, deterministic(options.deterministic):
+        while progress.epoch < config.epochs:
+            train_stream.set_epoch(progress.epoch, progress.step_in_epoch)
+            bar = tqdm(total=steps_per_epoch, initial=progress.step_in_epoch,
+                       desc=f"epoch {progress.epoch + 1}/{config.epochs}",
+                       disable=not options.progress, dynamic_ncols=True)
+            sums: dict[str, float] = {}
+            count, tick = 0, time.perf_counter()
+            for batch in _loader(train_stream, options):
+                terms = _step(model, optimizer, schedule, batch.to(device), config)
+                progress.step_in_epoch += 1
+                progress.global_step += 1
+                for key, value in terms.items():
+                    sums[key] = sums.get(key, 0.0) + value
+                count += 1
+                bar.update(1)
+                bar.set_postfix(loss=f"{terms['loss']:.4f}", iou=f"{terms['iou']:.3f}")
+                if progress.global_step % options.log_every == 0:
+                    summary.train = log_train(sums, count, tick)
+                    sums, count, tick = {}, 0, time.perf_counter()
+                if options.checkpoint_every and \
+                        progress.global_step % options.checkpoint_every == 0:
+                    save(last)
+                if flag["stop"] or (options.max_steps is not None
+                                    and progress.global_step >= options.max_steps):
+                    bar.close()
+                    save(last)
+                    summary.stopped_early = True
+                    log.close()
+                    return summary
+            bar.close()
+            if count:
+                summary.train = log_train(sums, count, tick)
+            if val_stream is not None:
+                summary.val = evaluate_recon(model, _loader(val_stream, options),
+                                             config.lambda_texture, device)
+                log.write({"epoch": progress.epoch, "step": progress.global_step,
+                           "phase": "val", **summary.val,
+                           "elapsed_s": time.perf_counter() - started})
+            score = summary.val.get("loss", summary.train.get("loss", math.inf))
+            progress.epoch += 1
+            progress.step_in_epoch = 0
+            improved = score < progress.best_val
+            if improved:
+                progress.best_val = score
+            save(last)
+            if improved:
+                save(best)
+    log.close()
+    return summary
