@@ -33,10 +33,8 @@ $(STAMP): pyproject.toml
 setup: system $(STAMP)
 
 demo: setup
-	$(VENV)/bin/datagen characters --out $(DEMO_DIR)/meshes --subjects 2 --poses 2 --seed 0
-	$(VENV)/bin/datagen supervise --meshes $(DEMO_DIR)/meshes --out $(DEMO_DIR)/data --quality fast --seed 0
+	$(VENV)/bin/datagen run workflows/demo.toml --out $(DEMO_DIR)
 	$(VENV)/bin/datagen inspect $(DEMO_DIR)/data --picture $(DEMO_DIR)/sample.png
-	$(VENV)/bin/datagen render --meshes $(DEMO_DIR)/meshes --out $(DEMO_DIR)/render --views 4 --size 256 --seed 0 --quiet
 	$(VENV)/bin/datagen preview $(DEMO_DIR)/render --out $(DEMO_DIR)/render-sheet.png
 
 test: setup
@@ -49,3 +47,4 @@ bench: setup
 	$(PY) tests/benchmarks/bench_train.py
 	$(PY) tests/benchmarks/bench_bbw.py
 	$(PY) tests/benchmarks/bench_encoder.py
+	$(PY) tests/benchmarks/bench_engines.py
