@@ -81,6 +81,8 @@ OPTIONS: dict[type, dict[str, Option]] = {
         "sigmas": Option("near-surface Gaussian offsets in bounding radii, one equal share each"),
         "bbox_padding": Option("box padding as a share of its extent"),
         "surface_points": Option("coloured surface points"),
+        "balanced": Option("PIFu's balance: keep half the query points inside, half outside, "
+                           "from a pool four times larger", flag="--balance-occupancy"),
     },
 }
 GROUPS = {

@@ -1,7 +1,9 @@
 """Training samples of the pixel-aligned implicit reconstructor, in the mesh's own frame.
 
 Query points are PIFu's mixture: surface points pushed off by Gaussian noise (one share per
-sigma, sigmas in bounding radii) plus points uniform in the padded bounding box. Their
+sigma, sigmas in bounding radii) plus points uniform in the padded bounding box; with
+`balanced`, PIFu's balance too: a pool several times larger is drawn and half of the kept
+points are inside, half outside (as far as the pool allows). Their
 inside/outside label thresholds the generalized winding number at 1/2 (libigl's fast
 approximation), which is exact for closed surfaces and degrades gracefully on open or
 self-intersecting ones. Surface points carry their interpolated normal and the albedo there
@@ -10,7 +12,7 @@ self-intersecting ones. Surface points carry their interpolated normal and the a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import igl
 import numpy as np
@@ -20,6 +22,8 @@ from datagen.geometry.errors import InputError
 from datagen.render.materials import SurfaceMaterial
 
 NEAR_SURFACE, UNIFORM = 0, 1
+# A balanced draw keeps query_points of a pool this many times larger.
+BALANCE_POOL = 4
 
 
 @dataclass(frozen=True)
@@ -31,6 +35,7 @@ class SampleRanges:
     sigmas: tuple[float, ...] = (0.01, 0.05)
     bbox_padding: float = 0.05
     surface_points: int = 10000
+    balanced: bool = False
 
     def __post_init__(self) -> None:
         if self.query_points < 1 or self.surface_points < 1:
@@ -91,11 +96,26 @@ def surface_samples(mesh: trimesh.Trimesh, normals: np.ndarray, material: Surfac
     return points, interpolated, material.colours_at(mesh.faces, faces, barycentric)
 
 
+def balanced_subset(inside: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of `count` points, half inside and half outside where there are enough
+    of each (the side that runs short is made up from the other)."""
+    inner, outer = np.flatnonzero(inside), np.flatnonzero(~inside)
+    n_in = min(len(inner), max(count // 2, count - len(outer)))
+    chosen = [rng.choice(inner, n_in, replace=False),
+              rng.choice(outer, min(count - n_in, len(outer)), replace=False)]
+    return np.sort(np.concatenate(chosen))
+
+
 def recon_samples(mesh: trimesh.Trimesh, normals: np.ndarray, material: SurfaceMaterial,
                   radius: float, rng: np.random.Generator, ranges: SampleRanges) -> ReconSamples:
     """All reconstructor samples of one mesh; raises InputError when it encloses no volume."""
-    points, kind = query_points(mesh, radius, rng, ranges)
+    pool = replace(ranges, query_points=ranges.query_points * BALANCE_POOL) \
+        if ranges.balanced else ranges
+    points, kind = query_points(mesh, radius, rng, pool)
     winding = winding_numbers(mesh, points)
+    if ranges.balanced:
+        keep = balanced_subset(winding > 0.5, ranges.query_points, rng)
+        points, kind, winding = points[keep], kind[keep], winding[keep]
     occupancy = winding > 0.5
     if not occupancy.any():
         raise InputError("samples", "the surface encloses no volume: no query point has "

@@ -77,6 +77,16 @@ def test_query_points_mix_surface_offsets_and_the_padded_box() -> None:
     assert np.allclose(np.linalg.norm(samples.surface_normals, axis=1), 1.0, atol=1e-5)
 
 
+def test_balanced_samples_are_half_inside_and_keep_the_mixture() -> None:
+    mesh = capsule_union()
+    ranges = SampleRanges(query_points=2000, surface_points=10, balanced=True)
+    samples = samples_of(mesh, ranges=ranges)
+    assert len(samples.query_points) == 2000
+    assert samples.occupancy.mean() == pytest.approx(0.5, abs=1e-3)
+    assert (samples.occupancy == mesh.contains(samples.query_points)).mean() >= 0.99
+    assert 0 < (samples.kind == UNIFORM).sum() < (samples.kind == NEAR_SURFACE).sum()
+
+
 def test_same_generator_same_samples() -> None:
     mesh = capsule_union()
     first, again, other = samples_of(mesh, 3), samples_of(mesh, 3), samples_of(mesh, 4)
