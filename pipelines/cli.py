@@ -34,6 +34,7 @@ from pipelines.evaluation.tables import (
     write_ablation,
     write_tables,
 )
+from pipelines.image.cli import add_deform_image
 from pipelines.inference.assemble import RULES
 from pipelines.inference.predict import (
     inference_settings,
@@ -41,6 +42,7 @@ from pipelines.inference.predict import (
     load_model,
     store_inference_settings,
 )
+from pipelines.reconstruction.cli import add_reconstruction_parsers
 from schemas.conventions import SPLITS, to_unit_sphere
 
 LEARNED = "learned"
@@ -334,6 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_calibrate(commands)
     _add_ablation(commands)
     _add_deform(commands)
+    add_reconstruction_parsers(commands)
+    _add_solver_options(add_deform_image(commands))
     return parser
 
 

@@ -19,18 +19,25 @@ class HandleFileError(ValueError):
     """A handles or targets file is missing or malformed."""
 
 
-def _numbers(path: Path, what: str) -> list[list[str]]:
-    """The token lists of a file's meaningful lines."""
+def numbered_lines(path: Path, what: str) -> list[tuple[int, list[str]]]:
+    """(1-based line number, tokens) of a file's meaningful lines, for errors that name a line."""
     if not path.is_file():
         raise HandleFileError(f"{what} file {path} does not exist")
-    lines = [line.split("#")[0].replace(",", " ").split() for line in path.read_text().splitlines()]
-    lines = [tokens for tokens in lines if tokens]
+    lines = [(number, line.split("#")[0].replace(",", " ").split())
+             for number, line in enumerate(path.read_text().splitlines(), start=1)]
+    lines = [(number, tokens) for number, tokens in lines if tokens]
     if not lines:
         raise HandleFileError(f"{what} file {path} holds no lines")
     return lines
 
 
-def _floats(path: Path, lines: list[list[str]], width: int, what: str) -> np.ndarray:
+def _numbers(path: Path, what: str) -> list[list[str]]:
+    """The token lists of a file's meaningful lines."""
+    return [tokens for _, tokens in numbered_lines(path, what)]
+
+
+def parse_floats(path: Path, lines: list[list[str]], width: int, what: str) -> np.ndarray:
+    """The lines as a [len(lines), width] float array of finite numbers."""
     try:
         values = np.array([[float(t) for t in tokens] for tokens in lines])
     except ValueError as exc:
@@ -56,7 +63,7 @@ def read_handles(path: Path, points: np.ndarray) -> np.ndarray:
             raise HandleFileError(f"handles file {path}: index {bad[0]} is outside the "
                                   f"{len(points)} input points")
     elif widths == {3}:
-        positions = _floats(path, lines, 3, "handles")
+        positions = parse_floats(path, lines, 3, "handles")
         indices = cKDTree(points).query(positions)[1]
     else:
         raise HandleFileError(f"handles file {path}: each line must be one point index or "
@@ -75,8 +82,8 @@ def read_targets(path: Path, count: int) -> np.ndarray:
                               f"{count} handles; give one line per handle")
     widths = {len(tokens) for tokens in lines}
     if widths == {3}:
-        return _floats(path, lines, 3, "targets")
+        return parse_floats(path, lines, 3, "targets")
     if widths == {12}:
-        return _floats(path, lines, 12, "targets").reshape(count, 3, 4)
+        return parse_floats(path, lines, 12, "targets").reshape(count, 3, 4)
     raise HandleFileError(f"targets file {path}: each line must be 'x y z' or 12 numbers of a "
                           f"3x4 affine transform, all lines alike")

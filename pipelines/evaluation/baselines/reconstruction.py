@@ -114,8 +114,16 @@ def reconstruct_tets(points: np.ndarray, surface_points: np.ndarray, method: str
     eps : relative ridge of A (see `energy_matrix`).
     cache_dir : where fTetWild's meshes are cached by content hash (None: not kept).
     """
-    points = as_points(points)
     V, F = reconstruct_surface(surface_points, method)
+    return surface_tets(points, V, F, method, eps, cache_dir)
+
+
+def surface_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray, method: str,
+                 eps: float = 1e-8, cache_dir: Path | None = None) -> TetReconstruction:
+    """Tetrahedralize a given surface (V, F) and locate `points` in it: the second half of
+    `reconstruct_tets`, for surfaces made elsewhere (an image reconstruction's marching cubes).
+    `method` names the surface in failures."""
+    points = as_points(points)
     tet_V, tet_T, L, mass = _tetrahedralize(method, V, F, cache_dir)
     if not np.all(mass > 0):
         raise BaselineFailure(method, "the tet mesh has non-positive masses")

@@ -1,0 +1,104 @@
+"""`popout deform-image`: the parser and the handler (registered in `pipelines.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from functools import partial
+from pathlib import Path
+
+from pipelines.evaluation.baselines import BaselineFailure
+from pipelines.evaluation.methods import SolverSettings
+from pipelines.image.defaults import DEFAULT_LAPLACIAN, DEFAULT_RECON, require_model
+from pipelines.image.deformation import STAGES, deform_image
+from pipelines.image.image_io import read_picture, write_gif, write_png
+from pipelines.image.pixel_handles import read_pixel_handles, read_pixel_targets
+from pipelines.image.weights import (
+    LEARNED,
+    WEIGHT_SOURCES,
+    learned_solver,
+    marching_cubes_solver,
+)
+from pipelines.inference.predict import inference_settings, load_model
+from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
+
+# Frames of --gif when --frames is not given.
+DEFAULT_FRAMES = 12
+
+
+def _deform_image(args: argparse.Namespace) -> int:
+    picture = read_picture(args.image, args.mask)
+    handles = read_pixel_handles(args.handles, picture.mask)
+    targets = read_pixel_targets(args.targets, len(handles.pixels))
+    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    recon_path = require_model(args.recon, "reconstructor")
+    if args.weights_from == LEARNED:
+        checkpoint = require_model(args.checkpoint, "Laplacian network")
+        model, _ = load_model(checkpoint, args.device)
+        solver = partial(learned_solver, model=model, inference=inference_settings(checkpoint),
+                         settings=settings)
+    else:
+        solver = partial(marching_cubes_solver, settings=settings)
+    recon_model = load_reconstructor(recon_path)
+    start = time.perf_counter()
+    recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
+                        resolution=args.resolution)
+    reconstructed = time.perf_counter() - start
+    frames = args.frames or (DEFAULT_FRAMES if args.gif else 1)
+    try:
+        result = deform_image(picture, recon, handles, targets, solver,
+                              partial(texture, recon_model, picture.image, recon.camera,
+                                      mask=picture.reconstructor_mask), frames)
+    except BaselineFailure as exc:
+        raise ValueError(str(exc)) from exc
+    write_png(args.out, result.frames[-1])
+    if args.gif is not None:
+        write_gif(args.gif, result.frames)
+    timing = ", ".join(f"{stage} {result.seconds[stage]:.1f} s" for stage in STAGES)
+    print(f"deformed {args.image} with {len(result.handles)} handles ({args.weights_from} "
+          f"weights) -> {args.out}" + (f" and {args.gif}" if args.gif else "")
+          + f"; reconstruct {reconstructed:.1f} s, {timing}")
+    return 0
+
+
+def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register `deform-image`; returns its parser for the shared solver options."""
+    parser = commands.add_parser(
+        "deform-image", help="deform the object in an image as if it were 3D",
+        description="Reconstruct the object (the image's alpha channel or --mask) in 3D, lift "
+        "each handle pixel to the front-most reconstructed surface point under it, solve "
+        "bounded biharmonic weights on the reconstructed points (learned Laplacian, or the "
+        "reconstruction's marching-cubes tet mesh), move the handles to their targets and draw "
+        "the deformed object with the same camera: colours from the input where it was "
+        "visible, from the reconstructor's texture where it was hidden, the uncovered "
+        "background inpainted. An RGBA input gives an RGBA output whose alpha is the deformed "
+        "object's mask.")
+    parser.add_argument("image", type=Path, help="input image (PNG; RGBA, or RGB with --mask)")
+    parser.add_argument("--handles", type=Path, required=True,
+                        help="text file, one handle per line: pixel 'u v' (column, row) on "
+                        "the object")
+    parser.add_argument("--targets", type=Path, required=True,
+                        help="text file, one line per handle in order: 'u v' (the handle keeps "
+                        "its depth) or 'u v dz' (dz in pixels at the handle's depth, positive "
+                        "away from the camera)")
+    parser.add_argument("--out", type=Path, required=True, help="deformed image (PNG)")
+    parser.add_argument("--gif", type=Path, default=None,
+                        help="also write the motion from rest to target as a GIF")
+    parser.add_argument("--frames", type=int, default=None,
+                        help=f"frames of the motion (default {DEFAULT_FRAMES} with --gif, "
+                        "else 1: only the target)")
+    parser.add_argument("--mask", type=Path, default=None,
+                        help="the object's mask (white on black), instead of the alpha channel")
+    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
+                        help=f"reconstructor checkpoint (default {DEFAULT_RECON})")
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_LAPLACIAN,
+                        help=f"Laplacian network checkpoint (default {DEFAULT_LAPLACIAN})")
+    parser.add_argument("--weights-from", default=LEARNED, choices=WEIGHT_SOURCES,
+                        help="learned: BBW on the network's Laplacian of the reconstructed "
+                        "points (default); marching_cubes: on the reconstruction's own surface, "
+                        "tetrahedralized (fTetWild) with libigl's cotangent Laplacian")
+    parser.add_argument("--resolution", type=int, default=128,
+                        help="marching-cubes grid of the reconstruction (default 128)")
+    parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
+    parser.set_defaults(func=_deform_image)
+    return parser

@@ -1,0 +1,27 @@
+"""The background the object leaves, filled by inpainting, and the deformed object over it."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from pipelines.image.render import ObjectRender
+
+# Inpainted region: the object's mask grown by this many pixels, so its anti-aliased edge goes.
+GROW_PIXELS = 2
+# Neighbourhood radius of OpenCV's Telea inpainting, in pixels.
+INPAINT_RADIUS = 5
+
+
+def inpaint_background(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The input (H, W, 3 uint8) with the object's region filled from its surroundings."""
+    kernel = np.ones((2 * GROW_PIXELS + 1, 2 * GROW_PIXELS + 1), np.uint8)
+    region = cv2.dilate(mask.astype(np.uint8), kernel)
+    return cv2.inpaint(np.ascontiguousarray(rgb), region, INPAINT_RADIUS, cv2.INPAINT_TELEA)
+
+
+def composite(background: np.ndarray, render: ObjectRender) -> np.ndarray:
+    """The deformed object (H, W, 3 uint8) over the inpainted background."""
+    out = background.copy()
+    out[render.mask] = np.round(render.rgb[render.mask] * 255.0).astype(np.uint8)
+    return out

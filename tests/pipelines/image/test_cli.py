@@ -1,0 +1,107 @@
+"""`popout deform-image`: one-line errors for what a user can get wrong, and the files it
+writes. The happy path swaps only `reconstruct` for the ground-truth reconstruction (an
+untrained reconstructor's field has no surface); checkpoints, texture, weights, rendering and
+files are the real ones."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+import pipelines.image.cli as image_cli
+from pipelines.cli import main as popout
+from pipelines.reconstruction.checkpoints import save_recon_checkpoint
+from pipelines.reconstruction.config import ReconModelConfig
+from pipelines.reconstruction.model import ReconModel
+from tests.pipelines.image.conftest import Scene
+
+TINY_RECON = ReconModelConfig(image_size=32, stem_channels=8, channels=8, stacks=1, depth=1,
+                              feature_dim=8, mlp_widths=(16,), texture_channels=8,
+                              texture_feature_dim=8, texture_mlp_widths=(16,))
+
+
+@pytest.fixture(scope="module")
+def recon_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A freshly initialised tiny reconstructor, saved as `train recon` would."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("recon") / "fresh.pt"
+    save_recon_checkpoint(path, {"model_config": TINY_RECON.to_json(),
+                                 "model": ReconModel(TINY_RECON).state_dict()})
+    return path
+
+
+@pytest.fixture()
+def files(scene: Scene, tmp_path: Path) -> dict[str, Path]:
+    """The scene's picture (RGBA and RGB), handles at its arm tips, targets 4 pixels right."""
+    paths = {name: tmp_path / name for name in
+             ("image.png", "rgb.png", "handles.txt", "targets.txt", "out.png")}
+    Image.fromarray(scene.picture.image).save(paths["image.png"])
+    Image.fromarray(scene.picture.rgb).save(paths["rgb.png"])
+    pixels = scene.pixels()
+    paths["handles.txt"].write_text("".join(f"{u:g} {v:g}\n" for u, v in pixels))
+    paths["targets.txt"].write_text("".join(f"{u + 4:g} {v:g}\n" for u, v in pixels))
+    return paths
+
+
+def _args(files: dict[str, Path], *extra: str, image: str = "image.png") -> list[str]:
+    return ["deform-image", str(files[image]), "--handles", str(files["handles.txt"]),
+            "--targets", str(files["targets.txt"]), "--out", str(files["out.png"]),
+            "--bbw-workers", "1", *extra]
+
+
+def test_user_errors_are_one_line(files: dict[str, Path], tmp_path: Path,
+                                  laplacian_checkpoint: Path, recon_checkpoint: Path,
+                                  capsys: pytest.CaptureFixture[str]) -> None:
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(np.random.default_rng(0).bytes(512))
+    (tmp_path / "off.txt").write_text("# off the object on line 2\n2 2\n")
+    (tmp_path / "short.txt").write_text("40 40\n")
+    models = ["--recon", str(recon_checkpoint), "--checkpoint", str(laplacian_checkpoint)]
+    cases = [
+        (_args(files, *models, image="rgb.png"), "has no alpha channel; give the object's mask"),
+        (_args(files, *models) + ["--targets", str(tmp_path / "short.txt")],
+         "has 1 lines but there are 5 handles"),
+        (_args(files, *models) + ["--handles", str(tmp_path / "off.txt"),
+                                  "--targets", str(tmp_path / "short.txt")],
+         "line 2: pixel (2, 2) is off the object"),
+        (_args(files, "--recon", str(recon_checkpoint), "--checkpoint", str(corrupt)),
+         "is not a readable Laplacian-network checkpoint"),
+        (_args(files, "--recon", str(corrupt), "--checkpoint", str(laplacian_checkpoint)),
+         "is not a readable reconstructor checkpoint"),
+        (_args(files, "--recon", str(tmp_path / "none.pt")),
+         "does not exist; train one with `train recon"),
+        (_args(files, "--recon", str(recon_checkpoint), "--checkpoint",
+               str(tmp_path / "none.pt")), "does not exist; train one with `train --shards"),
+    ]
+    for args, message in cases:
+        assert popout(args) == 2
+        error = capsys.readouterr().err
+        assert error.startswith("error: ") and message in error and error.count("\n") == 1, error
+    assert not files["out.png"].exists()
+
+
+@pytest.mark.parametrize("rgb_with_mask", [False, True])
+def test_writes_the_image_and_the_motion(files: dict[str, Path], scene: Scene,
+                                         laplacian_checkpoint: Path, recon_checkpoint: Path,
+                                         monkeypatch: pytest.MonkeyPatch,
+                                         rgb_with_mask: bool) -> None:
+    monkeypatch.setattr(image_cli, "reconstruct", lambda *args, **kwargs: scene.recon)
+    gif = files["out.png"].with_suffix(".gif")
+    extra = ["--recon", str(recon_checkpoint), "--checkpoint", str(laplacian_checkpoint),
+             "--gif", str(gif), "--frames", "4"]
+    if rgb_with_mask:
+        mask = files["out.png"].with_name("mask.png")
+        Image.fromarray(scene.picture.mask).save(mask)
+        extra += ["--mask", str(mask)]
+    assert popout(_args(files, *extra, image="rgb.png" if rgb_with_mask else "image.png")) == 0
+    out = np.asarray(Image.open(files["out.png"]))
+    assert out.shape[2] == (3 if rgb_with_mask else 4)
+    if not rgb_with_mask:
+        moved = np.roll(scene.picture.mask, 4, axis=1)
+        assert ((out[..., 3] > 0) == moved).mean() > 0.995
+    with Image.open(gif) as motion:
+        assert motion.n_frames == 4
