@@ -20,6 +20,7 @@ import trimesh
 from scipy import ndimage
 from skimage.measure import marching_cubes
 
+from datagen.geometry.errors import InputError
 from datagen.geometry.tetwild import PRESETS, tetrahedralize
 from datagen.render.cameras import Camera
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, model_from_state
@@ -182,13 +183,17 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
 
 def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast") -> np.ndarray:
     """fTetWild's vertices (n, 3) of a surface with a `datagen supervise` preset, computed on
-    the unit-sphere-normalized surface as supervision does, in the surface's frame."""
+    the unit-sphere-normalized surface as supervision does, in the surface's frame; a failure
+    is a ValueError."""
     if quality not in PRESETS:
         raise ValueError(f"unknown tet quality {quality!r}; choose one of {sorted(PRESETS)}")
     normalized, center, scale = to_unit_sphere(mesh.vertices)
     with tempfile.TemporaryDirectory(prefix="popout-tets-") as scratch:
-        tets = tetrahedralize(normalized, np.asarray(mesh.faces, dtype=np.int64),
-                              PRESETS[quality], Path(scratch))
+        try:
+            tets = tetrahedralize(normalized, np.asarray(mesh.faces, dtype=np.int64),
+                                  PRESETS[quality], Path(scratch))
+        except InputError as exc:
+            raise ValueError(f"fTetWild failed on the reconstructed surface: {exc}") from exc
     return tets.vertices * scale + center
 
 

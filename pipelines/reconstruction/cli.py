@@ -1,0 +1,144 @@
+"""`popout reconstruct` and `popout recon-eval`: the reconstructor's command lines."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from PIL import Image, UnidentifiedImageError
+
+from datagen.geometry.tetwild import PRESETS
+from pipelines.reconstruction.evaluate import PER_VIEW_COLUMNS, evaluate_views
+from pipelines.reconstruction.metrics import METRICS
+from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
+
+# The checkpoint `--recon` defaults to: the small trained model that ships with the repository.
+DEFAULT_RECON = Path(__file__).resolve().parents[2] / "models" / "reconstructor.pt"
+
+
+def read_image(path: Path, mode: str | None = None) -> np.ndarray:
+    """An image file as uint8: (H, W, 4) when it has transparency, else (H, W, 3); or in the
+    PIL `mode` given ("L" for masks). A missing or unreadable file is a one-line error."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"image {path} does not exist")
+    try:
+        with Image.open(path) as image:
+            if mode is None:
+                transparent = image.mode in ("RGBA", "LA", "PA") or "transparency" in image.info
+                mode = "RGBA" if transparent else "RGB"
+            return np.asarray(image.convert(mode))
+    except (UnidentifiedImageError, OSError) as exc:
+        raise ValueError(f"cannot read image {path}: {exc}") from exc
+
+
+def _recon_path(path: Path | None) -> Path:
+    path = path or DEFAULT_RECON
+    if not path.is_file():
+        raise FileNotFoundError(f"no reconstructor checkpoint at {path}: pass --recon CKPT "
+                                "(one that `train recon` wrote)")
+    return path
+
+
+def _rgba(colors: np.ndarray) -> np.ndarray:
+    rgb = np.clip(np.rint(np.asarray(colors) * 255.0), 0, 255).astype(np.uint8)
+    return np.column_stack([rgb, np.full(len(rgb), 255, dtype=np.uint8)])
+
+
+def _reconstruct(args: argparse.Namespace) -> int:
+    image = read_image(args.image)
+    mask = read_image(args.mask, "L") if args.mask else None
+    model = load_reconstructor(_recon_path(args.recon))
+    result = reconstruct(image, mask, model, resolution=args.resolution,
+                         tet_quality=args.tet_quality)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    trimesh.PointCloud(result.points, colors=_rgba(result.colors)).export(args.out)
+    print(f"{len(result.points)} points -> {args.out}")
+    if args.mesh_out:
+        mesh = result.mesh.copy()
+        mesh.visual.vertex_colors = _rgba(texture(model, image, result.camera, mesh.vertices,
+                                                  mask=mask))
+        args.mesh_out.parent.mkdir(parents=True, exist_ok=True)
+        mesh.export(args.mesh_out)
+        print(f"{len(mesh.vertices)} vertices, {len(mesh.faces)} faces -> {args.mesh_out}")
+    return 0
+
+
+def _recon_eval(args: argparse.Namespace) -> int:
+    model = load_reconstructor(_recon_path(args.recon))
+    rows = evaluate_views(args.shards, args.meshes, model, split=args.split, views=args.views,
+                          resolution=args.resolution, max_views=args.max_views, seed=args.seed,
+                          progress=not args.quiet)
+    args.out.mkdir(parents=True, exist_ok=True)
+    with open(args.out / "recon_per_view.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, PER_VIEW_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    scored = [r for r in rows if not r["error"]]
+    summary = {"views": len(rows), "failed": len(rows) - len(scored)}
+    for name in METRICS:
+        values = np.array([r[name] for r in scored], dtype=float)
+        summary[f"{name}_mean"] = float(values.mean()) if len(values) else float("nan")
+        summary[f"{name}_median"] = float(np.median(values)) if len(values) else float("nan")
+    with open(args.out / "recon_summary.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, list(summary))
+        writer.writeheader()
+        writer.writerow(summary)
+    print(f"{summary['views']} {args.split} views ({summary['failed']} without a surface): "
+          + ", ".join(f"{n} {summary[f'{n}_mean']:.4f}" for n in METRICS)
+          + f" (means; distances in the meshes' units) -> {args.out}")
+    return 0
+
+
+def _add_reconstruct(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "reconstruct", help="reconstruct the object of an image as a coloured point cloud",
+        description="Crop the image to its object (the alpha channel, or --mask), evaluate the "
+        "pixel-aligned reconstructor's occupancy on a grid, extract the surface with marching "
+        "cubes, fill it with fTetWild and write the tet vertices (the Laplacian network's "
+        "input distribution) with texture-branch colours as a PLY. Coordinates are the "
+        "framing camera's world frame: x right, y away from the viewer, z up, one unit = half "
+        "the crop's side.")
+    parser.add_argument("image", type=Path, help="RGBA image, or RGB with --mask")
+    parser.add_argument("--out", type=Path, required=True, help="coloured point cloud (PLY)")
+    parser.add_argument("--mesh-out", type=Path, help="also write the coloured surface (PLY)")
+    parser.add_argument("--mask", type=Path, help="object mask image (white = object); "
+                        "overrides the alpha channel")
+    parser.add_argument("--recon", type=Path, help=f"reconstructor checkpoint (default: "
+                        f"{DEFAULT_RECON.relative_to(DEFAULT_RECON.parents[1])})")
+    parser.add_argument("--resolution", type=int, default=128,
+                        help="occupancy grid points per axis (default: 128)")
+    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
+                        help="fTetWild preset, as `datagen supervise --quality` (default: fast)")
+    parser.set_defaults(func=_reconstruct)
+
+
+def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
+    parser = commands.add_parser(
+        "recon-eval", help="reconstruction quality on held-out renders",
+        description="Reconstruct every view of a split of `datagen render` shards from its "
+        "image and mask alone and score it against the ground-truth mesh: Chamfer and "
+        "point-to-surface distance (meshes' units) and occupancy IoU at the mesh's labelled "
+        "query points. Writes recon_per_view.csv and recon_summary.csv into --out.")
+    parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
+    parser.add_argument("--meshes", type=Path, required=True,
+                        help="the meshes folder `datagen render` read (ground truth)")
+    parser.add_argument("--recon", type=Path, help="reconstructor checkpoint")
+    parser.add_argument("--out", type=Path, required=True, help="results folder")
+    parser.add_argument("--split", default="test", help="split to score (default: test)")
+    parser.add_argument("--views", choices=("orthographic", "all"), default="orthographic",
+                        help="views to score (default: orthographic)")
+    parser.add_argument("--resolution", type=int, default=128,
+                        help="occupancy grid points per axis (default: 128)")
+    parser.add_argument("--max-views", type=int, help="score only the first N views")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the surface samples")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_recon_eval)
+
+
+def add_reconstruction_parsers(commands: argparse._SubParsersAction) -> None:
+    """Register `popout reconstruct` and `popout recon-eval`."""
+    _add_reconstruct(commands)
+    _add_recon_eval(commands)

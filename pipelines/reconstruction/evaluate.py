@@ -1,0 +1,98 @@
+"""Reconstruction quality on held-out renders (`popout recon-eval`).
+
+Each view of the split is reconstructed from its image and mask alone, exactly as a user image
+is. The reconstruction lives in its framing camera's world frame; it is carried into the mesh's
+frame through the crop frame both cameras share: the view's own camera for x and y, and for
+depth the convention training used (the frame's z = 0 plane at the camera's `distance` from
+the object's centre). It is then scored against the ground-truth mesh and the view's
+labelled query points (`pipelines.reconstruction.metrics`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+import trimesh
+from tqdm import tqdm
+
+from datagen.geometry.meshes import load_mesh
+from datagen.render.cameras import Camera
+from pipelines.reconstruction.crop import CropBox, crop_camera, from_ndc, to_ndc
+from pipelines.reconstruction.data import (
+    SAMPLE_COLUMNS,
+    VIEW_COLUMNS,
+    camera_from_row,
+    decode_png,
+    index_views,
+)
+from pipelines.reconstruction.metrics import METRICS, reconstruction_metrics
+from pipelines.reconstruction.model import ReconModel
+from pipelines.reconstruction.reconstruct import reconstruct_surface
+
+PER_VIEW_COLUMNS = ("sample_id", "mesh_id", "view", "chamfer", "p2s", "iou", "radius", "error")
+
+
+def _views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str, Any],
+                                                                      dict[str, Any]]]:
+    """(view row, samples row) of every chosen view, in shard order."""
+    index = index_views(render_dir, split, views)
+    for group in index.groups:
+        rows = pq.ParquetFile(group.path).read_row_group(
+            group.index, columns=[*VIEW_COLUMNS, "mesh_id", "source", "view"]).to_pylist()
+        for r in group.rows:
+            path, sample_group, sample_row = index.samples[rows[r]["source_sha256"]]
+            samples = pq.ParquetFile(path).read_row_group(
+                sample_group, columns=SAMPLE_COLUMNS).slice(sample_row, 1)
+            yield rows[r], samples.to_pylist()[0]
+
+
+def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], model: ReconModel,
+                  framing: Camera, box: CropBox) -> trimesh.Trimesh:
+    """A reconstruction carried from its framing camera's world frame to the render's."""
+    size = model.config.image_size
+    ndc = to_ndc(mesh.vertices, crop_camera(framing, box, size), framing.distance)
+    camera = camera_from_row(view)
+    world = from_ndc(ndc, crop_camera(camera, box, size), camera.distance)
+    return trimesh.Trimesh(world, mesh.faces, process=False)
+
+
+def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
+                   split: str = "test", views: str = "orthographic", resolution: int = 128,
+                   max_views: int | None = None, seed: int = 0,
+                   progress: bool = True) -> list[dict[str, Any]]:
+    """Per-view metrics rows (PER_VIEW_COLUMNS) of the split's views (at most `max_views`);
+    surface samples are drawn from a generator seeded by `seed` and the view's position. A
+    view without a reconstructed surface scores NaN and says why in `error`."""
+    rows = []
+    chosen = list(_views(render_dir, split, views))[:max_views]
+    if not chosen:
+        raise ValueError(f"no {views} {split} views in {render_dir}")
+    meshes: dict[str, trimesh.Trimesh] = {}
+    for position, (view, samples) in enumerate(tqdm(chosen, desc="recon-eval",
+                                                    disable=not progress)):
+        source = view["source"]
+        if source not in meshes:
+            path = Path(meshes_dir) / source
+            if not path.is_file():
+                raise ValueError(f"ground-truth mesh {path} does not exist (is --meshes the "
+                                 "folder `datagen render` read?)")
+            meshes[source] = load_mesh(path)
+        image = np.dstack([decode_png(view["image_png"]), decode_png(view["mask_png"])])
+        row = {"sample_id": view["sample_id"], "mesh_id": view["mesh_id"], "view": view["view"],
+               "radius": samples["radius"], "error": ""}
+        try:
+            mesh, framing, _, box = reconstruct_surface(image, None, model,
+                                                        resolution=resolution)
+        except ValueError as exc:
+            rows.append({**row, **dict.fromkeys(METRICS, float("nan")), "error": str(exc)})
+            continue
+        scores = reconstruction_metrics(
+            in_view_frame(mesh, view, model, framing, box), meshes[source],
+            np.asarray(samples["query_points"]).reshape(-1, 3), np.asarray(samples["occupancy"]),
+            np.random.default_rng([seed, position]))
+        rows.append({**row, **scores})
+    return rows
