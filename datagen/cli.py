@@ -12,6 +12,7 @@ from datagen.geometry.tetwild import PRESETS, TetParams
 from datagen.jobs.engines import ENGINES, Engine
 from datagen.jobs.options import add_engine_options, add_job_options, engine_from_args
 from datagen.jobs.runner import RunSummary, run_stage
+from datagen.jobs.storage import absolute, local_folder, location
 from datagen.render.cli import add_render_parsers
 
 
@@ -68,25 +69,25 @@ def _supervise(args: argparse.Namespace, engine: Engine) -> int:
         split_by=args.split_by,
         split_fractions=tuple(args.split_fractions),
         batch_size=args.shard_size,
-        cache_dir=args.out.resolve() / "cache" / "tets",
+        cache_dir=local_folder(args.out, "cache", "tets"),
         timeout=args.timeout,
         threads=_tet_threads(args),
     )
     summary = run_stage(stage, items, args.out, engine=engine, progress=not args.quiet,
                         input_failures=input_failures, retry_failed=args.retry_failed,
-                        inputs_root=str(args.meshes.resolve()))
+                        inputs_root=absolute(args.meshes))
     _print_summary(summary, args.out, "supervision")
     return 0 if summary.ok else 1
 
 
-def _print_summary(summary: RunSummary, out: Path, kind: str) -> None:
+def _print_summary(summary: RunSummary, out: str | Path, kind: str) -> None:
     from datagen.jobs.report import dataset_summary
 
     print(f"\n{summary.units} units: {summary.computed} computed, {summary.skipped} already "
           f"committed, in {summary.seconds:.1f} s")
     print(dataset_summary(out, kind))
     if summary.failures:
-        print(f"{len(summary.failures)} input(s) failed: see {out / 'failures.parquet'}")
+        print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
 
 
 def _inspect(args: argparse.Namespace) -> int:
@@ -109,8 +110,10 @@ def _add_supervise(commands: argparse._SubParsersAction) -> None:
         "nearest neighbours, and write DATA/supervision/part-NNNNN.parquet. Reruns skip "
         "committed shards; tet meshes are cached in DATA/cache/tets.",
     )
-    parser.add_argument("--meshes", type=Path, required=True, help="folder of mesh files")
-    parser.add_argument("--out", type=Path, required=True, help="dataset folder (DATA)")
+    parser.add_argument("--meshes", type=location, required=True,
+                        help="folder (or pyarrow.fs URI) of mesh files")
+    parser.add_argument("--out", type=location, required=True,
+                        help="dataset folder or URI (DATA)")
     parser.add_argument("--k", type=int, default=32, help="neighbours per point (default 32)")
     parser.add_argument("--quality", choices=sorted(PRESETS), default="default",
                         help="fTetWild preset: fast (~2.3k tet vertices for a 13k-vertex body), "
@@ -139,7 +142,8 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
         description="Write S x P watertight body meshes (one file per subject and pose) and "
         "metadata.parquet. Vertex i corresponds across all meshes of a run.",
     )
-    parser.add_argument("--out", type=Path, required=True, help="folder for the meshes")
+    parser.add_argument("--out", type=location, required=True,
+                        help="folder (or pyarrow.fs URI) for the meshes")
     parser.add_argument("--subjects", type=int, default=4, help="random body shapes")
     parser.add_argument("--poses", type=int, default=4, help="random poses per subject")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
@@ -193,7 +197,8 @@ def _add_run(commands: argparse._SubParsersAction) -> None:
         "The file is checked first: an unknown key, a wrong type or a missing path is one "
         "line naming it.")
     parser.add_argument("workflow", type=Path, help="workflow file, e.g. workflows/demo.toml")
-    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    parser.add_argument("--out", type=location, required=True,
+                        help="output folder or pyarrow.fs URI")
     parser.add_argument("--engine", choices=ENGINES, default=None,
                         help="local or ray (default: the file's engine, else local)")
     parser.add_argument("--address", default=None,

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
+import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 KIND_KEY = b"popout.schema.kind"
@@ -145,9 +146,10 @@ def table_from_rows(rows: list[dict[str, Any]], kind: str) -> pa.Table:
         raise SchemaError(f"{kind} rows do not fit the schema: {exc}") from exc
 
 
-def read_shard(path: str | Path, kind: str, columns: list[str] | None = None) -> pa.Table:
-    """Read one shard after checking its kind and version."""
-    file = pq.ParquetFile(path)
+def read_shard(path: str | Path, kind: str, columns: list[str] | None = None,
+               filesystem: pafs.FileSystem | None = None) -> pa.Table:
+    """Read one shard (on `filesystem`, default local) after checking its kind and version."""
+    file = pq.ParquetFile(path, filesystem=filesystem)
     check_version(file.schema_arrow, kind, where=str(path))
     return file.read(columns=columns)
 

@@ -1,9 +1,10 @@
 """Running a workflow: its mesh source, then its stages, in order, on one engine.
 
-Layout under `--out`: `meshes/` (when the workflow makes its meshes), `data/` (supervise:
-`data/supervision/part-*.parquet`, what `train --shards` and `popout evaluate` read) and
-`render/` (`render/render/` and `render/recon_samples/`). Every stage is the same command line
-`datagen STAGE` runs, so a rerun skips what is committed and resumes a killed run.
+Layout under `--out` (a folder or a `pyarrow.fs` URI): `meshes/` (when the workflow makes its
+meshes), `data/` (supervise: `data/supervision/part-*.parquet`, what `train --shards` and
+`popout evaluate` read) and `render/` (`render/render/` and `render/recon_samples/`). Every
+stage is the same command line `datagen STAGE` runs, so a rerun skips what is committed and
+resumes a killed run.
 """
 
 from __future__ import annotations
@@ -12,14 +13,22 @@ from pathlib import Path
 from typing import Any
 
 from datagen.jobs.engines import Engine, make_engine
+from datagen.jobs.storage import is_uri
 from workflows.recipe import Workflow
 
 FOLDERS = {"supervise": "data", "render": "render"}
 
 
-def stage_folders(out: Path) -> dict[str, Path]:
-    """Where each stage of a workflow run into `out` writes."""
-    return {stage: out / folder for stage, folder in FOLDERS.items()}
+def below(out: str | Path, name: str) -> str | Path:
+    """A folder below a run's output folder or URI."""
+    if is_uri(out):
+        return f"{str(out).rstrip('/')}/{name}"
+    return Path(out).resolve() / name
+
+
+def stage_folders(out: str | Path) -> dict[str, str | Path]:
+    """Where each stage of a workflow run into `out` (a folder or a URI) writes."""
+    return {stage: below(out, folder) for stage, folder in FOLDERS.items()}
 
 
 def workflow_engine(workflow: Workflow, engine: str | None = None, address: str | None = None,
@@ -36,15 +45,14 @@ def workflow_engine(workflow: Workflow, engine: str | None = None, address: str 
     return make_engine(name, workers=workers, address=address, **options), flags
 
 
-def run_workflow(workflow: Workflow, out: Path, engine: str | None = None,
+def run_workflow(workflow: Workflow, out: str | Path, engine: str | None = None,
                  address: str | None = None, workers: int | None = None,
                  quiet: bool = False) -> int:
     """Run every step of `workflow` into `out`; the exit status is the worst step's (1 when
     some input failed, the failures tables say which)."""
     from datagen.cli import build_parser
 
-    out = Path(out).resolve()
-    meshes = workflow.meshes or out / "meshes"
+    meshes = workflow.meshes or below(out, "meshes")
     quiet_flag = ["--quiet"] if quiet else []
     status = 0
     runner, engine_flags = workflow_engine(workflow, engine, address, workers)

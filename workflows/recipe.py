@@ -2,7 +2,7 @@
 
 A workflow has a top-level `seed` (every stage's seed), an optional engine (`engine`,
 `workers`, `address`, and a `[ray]` table of the Ray engine's settings), exactly one mesh source
-(`meshes = "DIR"` relative to the file, or a `[characters]` or `[creatures]` table), the
+(`meshes = "DIR"` relative to the file or a URI, or a `[characters]` or `[creatures]` table), the
 `[splits]` every stage shares, and a table per stage to run (`[supervise]`, `[render]`). A stage
 table's keys are that stage command's flags with underscores (`shard_size`, `views`,
 `quality`...), checked against the command's own parser, so a flag and its key never disagree.
@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.jobs.engines import ENGINES
+from datagen.jobs.storage import Storage, is_uri
 
 SOURCES = ("characters", "creatures")
 STAGES = ("supervise", "render")
@@ -52,7 +53,7 @@ class Workflow:
     workers: int = 1
     address: str | None = None
     ray: dict[str, Any] = field(default_factory=dict)
-    meshes: Path | None = None
+    meshes: str | Path | None = None
     source: tuple[str, list[str]] | None = None
     stages: dict[str, list[str]] = field(default_factory=dict)
 
@@ -101,15 +102,20 @@ def check_workflow(document: dict[str, Any], path: Path) -> Workflow:
 
 
 def _mesh_source(document: dict[str, Any], path: Path,
-                 seed: int) -> tuple[Path | None, tuple[str, list[str]] | None]:
+                 seed: int) -> tuple[str | Path | None, tuple[str, list[str]] | None]:
     where = path.name
     given = [key for key in ("meshes", *SOURCES) if key in document]
     if len(given) != 1:
         raise WorkflowError(f"{where}: give exactly one mesh source (meshes = \"DIR\", "
                             f"[characters] or [creatures]), found {given or 'none'}")
     if given[0] == "meshes":
-        folder = (path.parent / _typed(document, "meshes", str, where, "")).resolve()
-        if not folder.is_dir():
+        given_folder = _typed(document, "meshes", str, where, "")
+        folder = given_folder if is_uri(given_folder) else (path.parent / given_folder).resolve()
+        try:
+            found = Storage(folder).is_dir()
+        except (ValueError, OSError) as exc:
+            raise WorkflowError(f"{where}: meshes: cannot open {folder}: {exc}") from exc
+        if not found:
             raise WorkflowError(f"{where}: meshes: no directory {folder}")
         return folder, None
     name = given[0]

@@ -22,7 +22,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 import trimesh
 from tqdm import tqdm
 
@@ -31,7 +30,8 @@ from datagen.characters.model import DEFAULT_TOPOLOGY, draw_phenotype, load_mode
 from datagen.characters.poses import bone_rotations, draw_pose
 from datagen.characters.subject import posed_vertices, resolve_sweep, rest_subject
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
-from schemas import atomic_path, atomic_write_bytes, table_from_rows
+from datagen.jobs.storage import Storage
+from schemas import table_from_rows
 
 KIND = "characters"
 METADATA_FILE = "metadata.parquet"
@@ -43,20 +43,21 @@ def _ply_bytes(vertices: np.ndarray, faces: np.ndarray) -> bytes:
     return mesh.export(file_type="ply", encoding="binary", vertex_normal=False)
 
 
-def _store_mesh(path: Path, data: bytes) -> None:
+def _store_mesh(out: Storage, relative: str, data: bytes) -> None:
     """Write a mesh unless an identical file is there already (a rerun skips it).
 
-    A different file at `path` came from another run (seed, topology or anny version): refuse to
-    mix runs rather than overwrite or keep it silently."""
-    if path.exists():
-        if path.read_bytes() != data:
+    A different file at `relative` came from another run (seed, topology or anny version):
+    refuse to mix runs rather than overwrite or keep it silently."""
+    if out.exists(relative):
+        if out.read_bytes(relative) != data:
             raise ValueError(
-                f"{path} exists but differs from what this run makes (another seed, topology or "
-                "anny version wrote it): use a fresh --out folder or delete that one"
+                f"{out.path(relative)} exists but differs from what this run makes (another "
+                "seed, topology or anny version wrote it): use a fresh --out folder or delete "
+                "that one"
             )
         return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write_bytes(path, data)
+    out.makedirs(relative.rsplit("/", 1)[0])
+    out.write_bytes(data, relative)
 
 
 def _subject_rows(model: Any, labels: np.ndarray, faces: np.ndarray, watertight: bool,
@@ -103,7 +104,7 @@ def _is_single_watertight_piece(vertices: np.ndarray, faces: np.ndarray) -> bool
     return bool(mesh.is_watertight and mesh.is_winding_consistent and mesh.body_count == 1)
 
 
-def _write_subject(subject_index: int, out: Path, poses: int, seed: int,
+def _write_subject(subject_index: int, out: Storage, poses: int, seed: int,
                    topology: str) -> list[dict[str, Any]]:
     """Write every pose of one subject under `out`; returns their metadata rows (the task an
     engine runs, in-process or in a worker)."""
@@ -115,35 +116,37 @@ def _write_subject(subject_index: int, out: Path, poses: int, seed: int,
     for relative, data, row in _subject_rows(
         model, labels, faces, watertight, seed, subject_index, poses, topology
     ):
-        _store_mesh(out / relative, data)
+        _store_mesh(out, relative.as_posix(), data)
         rows.append(row)
     report_progress(1)
     return rows
 
 
-def write_characters(out: Path, subjects: int, poses: int, seed: int,
+def write_characters(out: str | Path, subjects: int, poses: int, seed: int,
                      topology: str = DEFAULT_TOPOLOGY, progress: bool = True,
-                     engine: Engine | None = None) -> Path:
+                     engine: Engine | None = None) -> str:
     """Write `subjects` x `poses` character meshes and their metadata table under `out`, one
     subject per task of `engine` (default: in-process).
 
-    Meshes go to ``out/subject-SSSS/pose-PP.ply`` (binary PLY, metres, Z up), each written to a
-    temporary name and renamed, so a killed run leaves no partial mesh; a rerun with the same
-    arguments leaves identical existing meshes untouched. Returns the path of
-    ``out/metadata.parquet`` (schema ``characters``), written last and atomically.
+    `out` is a folder or a `pyarrow.fs` URI. Meshes go to ``out/subject-SSSS/pose-PP.ply``
+    (binary PLY, metres, Z up), each written whole (a temporary name renamed, locally), so a
+    killed run leaves no partial mesh; a rerun with the same arguments leaves identical existing
+    meshes untouched. Returns the path of ``out/metadata.parquet`` (schema ``characters``),
+    written last and whole.
     """
     if subjects < 1 or poses < 1:
         raise ValueError(f"subjects and poses must be at least 1, got {subjects} and {poses}")
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")
-    out = Path(out).resolve()
-    if out.exists() and not out.is_dir():
+    store = Storage(out)
+    if store.exists() and not store.is_dir():
         raise ValueError(f"--out {out} is a file; give a folder for the meshes")
     load_model(topology)  # a missing or broken model fails here, once, not in every task
-    out.mkdir(parents=True, exist_ok=True)
+    store.makedirs()
     engine = engine or LocalEngine()
     per_subject: list[list[dict[str, Any]]] = [[] for _ in range(subjects)]
-    work = functools.partial(_write_subject, out=out, poses=poses, seed=seed, topology=topology)
+    work = functools.partial(_write_subject, out=store, poses=poses, seed=seed,
+                             topology=topology)
     with tqdm(total=subjects, desc="characters", unit="subject", disable=not progress) as bar:
         for outcome in engine.map(work, range(subjects), bar.update):
             if outcome.error is not None:
@@ -153,7 +156,5 @@ def write_characters(out: Path, subjects: int, poses: int, seed: int,
             if not engine.live_progress:
                 bar.update()
     rows = [row for subject_rows in per_subject for row in subject_rows]
-    metadata = out / METADATA_FILE
-    with atomic_path(metadata) as partial:
-        pq.write_table(table_from_rows(rows, KIND), partial)
-    return metadata
+    store.write_table(table_from_rows(rows, KIND), METADATA_FILE)
+    return store.path(METADATA_FILE)

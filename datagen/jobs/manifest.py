@@ -14,7 +14,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import schemas
+from datagen.jobs.storage import Storage
 
 if TYPE_CHECKING:
     from datagen.jobs.runner import InputItem, Stage
@@ -23,18 +23,23 @@ MANIFEST = "manifest.json"
 REPORTED_PACKAGES = ("numpy", "scipy", "pyarrow", "trimesh", "pytetwild", "libigl", "anny")
 
 
-def read_manifest(out: Path) -> dict[str, Any]:
-    """The manifest of run directory `out` (empty before the first run)."""
-    path = out / MANIFEST
-    if not path.exists():
+def _storage(out: str | Path | Storage) -> Storage:
+    return out if isinstance(out, Storage) else Storage(out)
+
+
+def read_manifest(out: str | Path | Storage) -> dict[str, Any]:
+    """The manifest of run directory `out` (a folder or a URI; empty before the first run)."""
+    out = _storage(out)
+    if not out.exists(MANIFEST):
         return {}
-    return json.loads(path.read_text())
+    return json.loads(out.read_bytes(MANIFEST))
 
 
-def write_manifest(out: Path, manifest: dict[str, Any]) -> None:
-    """Replace `out`'s manifest atomically, so a killed run leaves the previous one whole."""
+def write_manifest(out: str | Path | Storage, manifest: dict[str, Any]) -> None:
+    """Replace `out`'s manifest whole (renamed into place locally), so a killed run leaves the
+    previous one."""
     document = json.dumps(manifest, indent=1, sort_keys=True)
-    schemas.atomic_write_bytes(out / MANIFEST, document.encode())
+    _storage(out).write_bytes(document.encode(), MANIFEST)
 
 
 def package_versions() -> dict[str, str]:
@@ -64,15 +69,20 @@ def new_manifest(stage: Stage, items: list[InputItem], inputs_root: str,
     }
 
 
-def is_committed(record: dict[str, Any] | None, index: int, out: Path) -> bool:
+def is_committed(record: dict[str, Any] | None, index: int, out: Storage) -> bool:
     """Whether a previous run's unit `record` is unit `index` of this plan with all its shards."""
     if record is None or record["index"] != index:
         return False
-    return all((out / kind / name).exists() for kind, name in record["shards"].items())
+    return all(out.exists(kind, name) for kind, name in record["shards"].items())
+
+
+def committed_names(out: str | Path | Storage, kind: str) -> list[str]:
+    """The file names of the shards of `kind` the manifest lists as committed, in unit order."""
+    units = read_manifest(out).get("units", {})
+    records = sorted(units.values(), key=lambda r: r["index"])
+    return [r["shards"][kind] for r in records if kind in r["shards"]]
 
 
 def committed_shards(out: Path, kind: str) -> list[Path]:
-    """The shards of `kind` that the manifest lists as committed, in unit order."""
-    units = read_manifest(out).get("units", {})
-    records = sorted(units.values(), key=lambda r: r["index"])
-    return [out / kind / r["shards"][kind] for r in records if kind in r["shards"]]
+    """The committed shards of `kind` of a local run directory, in unit order."""
+    return [Path(out) / kind / name for name in committed_names(out, kind)]

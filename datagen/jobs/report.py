@@ -9,8 +9,9 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 import schemas
-from datagen.jobs.manifest import committed_shards
+from datagen.jobs.manifest import committed_names
 from datagen.jobs.runner import read_failures
+from datagen.jobs.storage import Storage
 from schemas.conventions import SPLITS
 
 STAT_COLUMNS = ("split", "n_points", "n_tets", "L_knn", "W_knn", "inv_mass", "negative_L_fraction")
@@ -24,22 +25,25 @@ def _size(nbytes: float) -> str:
     return f"{nbytes:.1f} GB"
 
 
-def dataset_summary(out: Path, kind: str, details: bool = False) -> str:
-    """A one-screen text summary: shards, rows per split, label statistics, failures."""
-    shards = committed_shards(out, kind)
-    if not shards:
+def dataset_summary(out: str | Path, kind: str, details: bool = False) -> str:
+    """A one-screen text summary of a folder or URI: shards, rows per split, label statistics,
+    failures."""
+    store = Storage(out)
+    names = committed_names(store, kind)
+    if not names:
         raise FileNotFoundError(f"{out} holds no committed {kind} shards (run datagen first)")
-    lines = [f"{kind} shards: {out / kind} ({len(shards)} files, "
-             f"{_size(sum(p.stat().st_size for p in shards))})"]
+    lines = [f"{kind} shards: {out}/{kind} ({len(names)} files, "
+             f"{_size(sum(store.size(kind, name) for name in names))})"]
     if kind == "supervision":
-        lines += _supervision_lines([schemas.read_shard(p, kind, list(STAT_COLUMNS))
-                                     for p in shards])
-    failures = read_failures(out)
+        lines += _supervision_lines([
+            schemas.read_shard(store.path(kind, name), kind, list(STAT_COLUMNS), store.fs)
+            for name in names])
+    failures = read_failures(store)
     lines.append(f"failures: {failures.num_rows}")
     shown = failures.to_pylist() if details else failures.to_pylist()[:5]
     lines += [f"  {f['source']} [{f['step']}] {f['error_class']}: {f['message']}" for f in shown]
     if failures.num_rows > len(shown):
-        lines.append(f"  ... {failures.num_rows - len(shown)} more in {out / 'failures.parquet'}")
+        lines.append(f"  ... {failures.num_rows - len(shown)} more in {out}/failures.parquet")
     return "\n".join(lines)
 
 

@@ -13,14 +13,16 @@ import fcntl
 import functools
 import hashlib
 import json
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import pyarrow as pa
+import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 from tqdm import tqdm
 
@@ -28,6 +30,7 @@ import schemas
 from datagen.geometry.errors import InputError
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
+from datagen.jobs.storage import Storage, is_uri
 
 FAILURES = "failures.parquet"
 UNIT_KEY = b"popout.unit"
@@ -42,6 +45,8 @@ class InputItem:
     source: str
     sha256: str
     extra: dict[str, Any] = field(default_factory=dict)
+    #: the filesystem of `path` when the input lies on object storage (None: local)
+    filesystem: pafs.FileSystem | None = None
 
 
 Rows = dict[str, list[dict[str, Any]]]
@@ -132,9 +137,13 @@ def failure_row(stage: str, source: str, sha256: str | None, step: str, error: B
 
 
 def discover_inputs(
-    root: Path, extensions: tuple[str, ...], stage: str
+    root: str | Path, extensions: tuple[str, ...], stage: str
 ) -> tuple[list[InputItem], list[dict[str, Any]]]:
-    """Every file under `root` with one of the extensions, hashed; unreadable ones as failures."""
+    """Every file under `root` (a folder or a URI) with one of the extensions, hashed;
+    unreadable ones as failures."""
+    if is_uri(root):
+        return _discover_remote(Storage(root), extensions, stage)
+    root = Path(root)
     if not root.is_dir():
         raise FileNotFoundError(f"input directory {root} does not exist or is not a directory")
     items, failures = [], []
@@ -148,6 +157,34 @@ def discover_inputs(
         except OSError as exc:
             failures.append(failure_row(stage, source, None, "read", exc))
     return items, failures
+
+
+def _discover_remote(store: Storage, extensions: tuple[str, ...],
+                     stage: str) -> tuple[list[InputItem], list[dict[str, Any]]]:
+    if not store.is_dir():
+        raise FileNotFoundError(f"input directory {store} does not exist or is not a directory")
+    items, failures = [], []
+    for source in store.files():
+        name = source.rsplit("/", 1)[-1]
+        if Path(name).suffix.lower() not in extensions or name.startswith("."):
+            continue
+        try:
+            digest = hashlib.sha256(store.read_bytes(source)).hexdigest()
+            items.append(InputItem(Path(store.path(source)), source, digest, {}, store.fs))
+        except OSError as exc:
+            failures.append(failure_row(stage, source, None, "read", exc))
+    return items, failures
+
+
+def _localized(item: InputItem, scratch: Path) -> InputItem:
+    """An input on object storage copied into a local scratch folder (stages read files)."""
+    if item.filesystem is None:
+        return item
+    local = scratch / item.source
+    local.parent.mkdir(parents=True, exist_ok=True)
+    with item.filesystem.open_input_stream(item.path.as_posix()) as stream:
+        local.write_bytes(stream.read())
+    return replace(item, path=local, filesystem=None)
 
 
 def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
@@ -165,15 +202,20 @@ def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
     return units
 
 
-def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
+def _execute_unit(stage: Stage, unit: Unit, out: Storage) -> dict[str, Any]:
     """Process a unit's inputs and write its shards: the task an engine runs, in-process or in
     a worker; returns the unit's manifest record."""
+    with tempfile.TemporaryDirectory(prefix="popout-inputs-") as scratch:
+        return _process_unit(stage, unit, out, Path(scratch))
+
+
+def _process_unit(stage: Stage, unit: Unit, out: Storage, scratch: Path) -> dict[str, Any]:
     rows: Rows = {kind: [] for kind in stage.outputs}
     failures = []
     params = stage.call_params()
     for item in unit.items:
         try:
-            produced = stage.process(item, params)
+            produced = stage.process(_localized(item, scratch), params)
             for kind in stage.outputs:
                 rows[kind].extend(produced.get(kind, []))
         except InputError as exc:
@@ -186,7 +228,8 @@ def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
     shards = {}
     for kind in stage.outputs:
         if rows[kind]:
-            shards[kind] = write_shard(rows[kind], kind, out / kind / unit.shard_name, unit.key)
+            shards[kind] = write_shard(rows[kind], kind, out.path(kind, unit.shard_name),
+                                       unit.key, out.fs)
     return {
         "key": unit.key,
         "index": unit.index,
@@ -197,49 +240,49 @@ def _execute_unit(stage: Stage, unit: Unit, out: Path) -> dict[str, Any]:
     }
 
 
-def write_shard(rows: list[dict[str, Any]], kind: str, path: Path, unit_key: str) -> str:
-    """Write rows as one Parquet shard under a temporary name, then rename it into place."""
+def write_shard(rows: list[dict[str, Any]], kind: str, path: str | Path, unit_key: str,
+                filesystem: pafs.FileSystem | None = None) -> str:
+    """Write rows as one Parquet shard (on `filesystem`, default local): under a temporary name
+    renamed into place locally, as one whole upload on object storage."""
     table = schemas.table_from_rows(rows, kind)
     metadata = dict(table.schema.metadata or {})
     metadata[UNIT_KEY] = unit_key.encode()
     table = table.replace_schema_metadata(metadata)
     per_row = max(1, table.nbytes // max(1, table.num_rows))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with schemas.atomic_path(path) as partial:
-        pq.write_table(
-            table, partial, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd"
-        )
-    return path.name
+    folder, name = str(path).rsplit("/", 1)
+    Storage(folder, filesystem).write_table(
+        table, name, row_group_size=max(1, ROW_GROUP_BYTES // per_row), compression="zstd")
+    return name
 
 
-def _remove_stale_shards(stage: Stage, out: Path, units: dict[str, dict[str, Any]]) -> int:
-    """Delete shards (and leftover partial files) that no unit of the current plan owns."""
+def _remove_stale_shards(stage: Stage, out: Storage, units: dict[str, dict[str, Any]]) -> int:
+    """Delete shards (and leftover partial files) that no unit of the current plan owns: on
+    object storage, shards a killed run wrote but never recorded."""
     owned = {(kind, name) for record in units.values() for kind, name in record["shards"].items()}
     removed = 0
     for kind in stage.outputs:
-        folder = out / kind
-        if not folder.is_dir():
-            continue
-        for path in folder.iterdir():
-            stale = path.name.endswith(".partial") or (
-                path.suffix == ".parquet" and (kind, path.name) not in owned
+        for name in out.names(kind):
+            stale = name.endswith(".partial") or (
+                name.endswith(".parquet") and (kind, name) not in owned
             )
             if stale:
-                path.unlink()
+                out.delete(kind, name)
                 removed += 1
     return removed
 
 
-def _write_failures(out: Path, failures: list[dict[str, Any]]) -> None:
-    table = schemas.table_from_rows(failures, "failures")
-    with schemas.atomic_path(out / FAILURES) as partial:
-        pq.write_table(table, partial)
+def _write_failures(out: Storage, failures: list[dict[str, Any]]) -> None:
+    out.write_table(schemas.table_from_rows(failures, "failures"), FAILURES)
 
 
 @contextmanager
-def _exclusive(out: Path) -> Iterator[None]:
-    """Hold DATA/.lock so two jobs never write one dataset; the OS drops it if we are killed."""
-    with open(out / ".lock", "w") as handle:
+def _exclusive(out: Storage) -> Iterator[None]:
+    """Hold DATA/.lock so two jobs never write one local dataset; the OS drops it if we are
+    killed. Object storage has no such lock: run one driver per output URI."""
+    if out.local is None:
+        yield
+        return
+    with open(out.local / ".lock", "w") as handle:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError as exc:
@@ -251,18 +294,18 @@ def _exclusive(out: Path) -> Iterator[None]:
 def run_stage(
     stage: Stage,
     items: list[InputItem],
-    out: Path,
+    out: str | Path | Storage,
     engine: Engine | None = None,
     progress: bool = True,
     input_failures: list[dict[str, Any]] | None = None,
     retry_failed: bool = False,
     inputs_root: str = "",
 ) -> RunSummary:
-    """Run a stage over inputs into `out` on `engine` (default: in-process), skipping committed
-    units; never raises for one bad input. Returns the summary; `out/manifest.json` lists only
-    committed shards."""
-    out = Path(out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
+    """Run a stage over inputs into `out` (a folder, a URI or a Storage) on `engine` (default:
+    in-process), skipping committed units; never raises for one bad input. Returns the summary;
+    `out/manifest.json` lists only committed shards."""
+    out = out if isinstance(out, Storage) else Storage(out)
+    out.makedirs()
     with _exclusive(out):
         return _run_locked(stage, items, out, engine or LocalEngine(), progress,
                            input_failures or [], retry_failed, inputs_root)
@@ -271,7 +314,7 @@ def run_stage(
 def _run_locked(
     stage: Stage,
     items: list[InputItem],
-    out: Path,
+    out: Storage,
     engine: Engine,
     progress: bool,
     input_failures: list[dict[str, Any]],
@@ -332,7 +375,10 @@ def _lost_unit(stage: Stage, unit: Unit, error: BaseException) -> list[dict[str,
             for item in unit.items]
 
 
-def read_failures(out: Path) -> pa.Table:
+def read_failures(out: str | Path | Storage) -> pa.Table:
     """The failures table of a run directory (empty when there is none yet)."""
-    path = out / FAILURES
-    return pq.read_table(path) if path.exists() else schemas.load_schema("failures").empty_table()
+    out = out if isinstance(out, Storage) else Storage(out)
+    if not out.exists(FAILURES):
+        return schemas.load_schema("failures").empty_table()
+    with out.open(FAILURES) as handle:
+        return pq.read_table(handle)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -10,20 +11,22 @@ import pyarrow.parquet as pq
 from datagen.characters.contacts import CONTACT_PAIRS
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.runner import InputItem, discover_inputs
+from datagen.jobs.storage import Storage
 
 METADATA_FILE = "metadata.parquet"
 GAP_COLUMNS = tuple(CONTACT_PAIRS)
 
 
-def character_metadata(meshes_dir: Path) -> dict[str, dict[str, Any]]:
+def character_metadata(meshes_dir: str | Path) -> dict[str, dict[str, Any]]:
     """Subject, pose, topology, and where the table has them the pose family and the smallest
-    contact gap, per mesh file of a `datagen characters` metadata table."""
-    path = meshes_dir / METADATA_FILE
-    if not path.exists():
+    contact gap, per mesh file of a `datagen characters` metadata table (a folder or a URI)."""
+    folder = Storage(meshes_dir)
+    if not folder.exists(METADATA_FILE):
         return {}
-    names = pq.read_schema(path).names
-    optional = [c for c in ("pose_family", *GAP_COLUMNS) if c in names]
-    rows = pq.read_table(path, columns=["file", "subject", "pose", "topology", *optional])
+    with folder.open(METADATA_FILE) as handle:
+        names = pq.read_schema(handle).names
+        optional = [c for c in ("pose_family", *GAP_COLUMNS) if c in names]
+        rows = pq.read_table(handle, columns=["file", "subject", "pose", "topology", *optional])
     extras = {}
     for row in rows.to_pylist():
         gaps = [row.pop(c) for c in GAP_COLUMNS if c in row]
@@ -33,12 +36,10 @@ def character_metadata(meshes_dir: Path) -> dict[str, dict[str, Any]]:
     return extras
 
 
-def find_meshes(meshes_dir: Path, stage: str) -> tuple[list[InputItem], list[dict[str, Any]]]:
-    """Mesh inputs under a directory, with characters metadata attached where present."""
+def find_meshes(meshes_dir: str | Path,
+                stage: str) -> tuple[list[InputItem], list[dict[str, Any]]]:
+    """Mesh inputs under a directory or URI, with characters metadata attached where present."""
     items, failures = discover_inputs(meshes_dir, MESH_EXTENSIONS, stage)
     extras = character_metadata(meshes_dir)
-    items = [
-        InputItem(item.path, item.source, item.sha256, extras.get(item.source, {}))
-        for item in items
-    ]
+    items = [replace(item, extra=extras.get(item.source, {})) for item in items]
     return items, failures

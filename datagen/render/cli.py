@@ -18,6 +18,7 @@ from datagen.jobs.engines import Engine
 from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
+from datagen.jobs.storage import absolute, location
 from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
@@ -110,7 +111,7 @@ def job_from_args(args: argparse.Namespace) -> RenderJob:
     )
 
 
-def _print_summary(summary: RunSummary, out: Path) -> None:
+def _print_summary(summary: RunSummary, out: str | Path) -> None:
     from datagen.jobs.report import dataset_summary
 
     print(f"\n{summary.units} units: {summary.computed} computed, {summary.skipped} already "
@@ -119,7 +120,7 @@ def _print_summary(summary: RunSummary, out: Path) -> None:
         if summary.rows.get(kind):
             print(dataset_summary(out, kind).split("\nfailures:")[0])
     if summary.failures:
-        print(f"{len(summary.failures)} input(s) failed: see {out / 'failures.parquet'}")
+        print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
 
 
 def _render_command(args: argparse.Namespace, engine: Engine) -> int:
@@ -135,7 +136,7 @@ def _render_command(args: argparse.Namespace, engine: Engine) -> int:
     summary = run_stage(render_stage(job, args.shard_size), items, args.out,
                         engine=engine, progress=not args.quiet,
                         input_failures=input_failures, retry_failed=args.retry_failed,
-                        inputs_root=str(args.meshes.resolve()))
+                        inputs_root=absolute(args.meshes))
     _print_summary(summary, args.out)
     return 0 if summary.ok else 1
 
@@ -160,8 +161,10 @@ def _add_render(commands: argparse._SubParsersAction) -> None:
         "from --seed and the mesh's bytes, so both renderers see the same cameras and lights. "
         "Reruns skip committed shards.",
     )
-    parser.add_argument("--meshes", type=Path, required=True, help="folder of mesh files")
-    parser.add_argument("--out", type=Path, required=True, help="dataset folder (DATA)")
+    parser.add_argument("--meshes", type=location, required=True,
+                        help="folder (or pyarrow.fs URI) of mesh files")
+    parser.add_argument("--out", type=location, required=True,
+                        help="dataset folder or URI (DATA)")
     for cls, specs in OPTIONS.items():
         group = parser.add_argument_group(GROUPS[cls]) if cls in GROUPS else parser
         add_options(group, cls, specs=specs)
