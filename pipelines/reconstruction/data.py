@@ -124,6 +124,7 @@ def index_views(render_dir: Path, split: str, views: str = "orthographic",
     unless `views` is "all") whose mesh has a samples row; samples default to the sibling
     `recon_samples` folder."""
     check_split(split)
+    render_shards = find_shards(render_dir, RENDER)
     samples_dir = samples_dir or Path(render_dir).parent / SAMPLES
     samples: dict[str, tuple[Path, int, int]] = {}
     for path in find_shards(samples_dir, SAMPLES):
@@ -133,7 +134,7 @@ def index_views(render_dir: Path, split: str, views: str = "orthographic",
             shas = file.read_row_group(group, columns=["source_sha256"]).column(0).to_pylist()
             samples.update({sha: (path, group, row) for row, sha in enumerate(shas)})
     groups = []
-    for path in find_shards(render_dir, RENDER):
+    for path in render_shards:
         file = pq.ParquetFile(path)
         schemas.check_version(file.schema_arrow, RENDER, where=str(path))
         for group in range(file.num_row_groups):

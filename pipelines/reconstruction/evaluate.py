@@ -50,10 +50,10 @@ def _views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str,
             yield rows[r], samples.to_pylist()[0]
 
 
-def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], model: ReconModel,
-                  framing: Camera, box: CropBox) -> trimesh.Trimesh:
-    """A reconstruction carried from its framing camera's world frame to the render's."""
-    size = model.config.image_size
+def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, box: CropBox,
+                  size: int) -> trimesh.Trimesh:
+    """A reconstruction carried from its framing camera's world frame (crop `box` resized to
+    `size`) to the render's."""
     ndc = to_ndc(mesh.vertices, crop_camera(framing, box, size), framing.distance)
     camera = camera_from_row(view)
     world = from_ndc(ndc, crop_camera(camera, box, size), camera.distance)
@@ -91,7 +91,7 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
             rows.append({**row, **dict.fromkeys(METRICS, float("nan")), "error": str(exc)})
             continue
         scores = reconstruction_metrics(
-            in_view_frame(mesh, view, model, framing, box), meshes[source],
+            in_view_frame(mesh, view, framing, box, model.config.image_size), meshes[source],
             np.asarray(samples["query_points"]).reshape(-1, 3), np.asarray(samples["occupancy"]),
             np.random.default_rng([seed, position]))
         rows.append({**row, **scores})

@@ -1,0 +1,90 @@
+"""`train recon`: exact resumption, the metrics log, one-line errors, and the `train`
+subcommands (no subcommand still trains the Laplacian network)."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+
+import pytest
+import torch
+
+from pipelines.reconstruction.checkpoints import load_recon_checkpoint
+from pipelines.reconstruction.data import PointDraws, ReconStream
+from pipelines.reconstruction.loop import RECON_LOG_FIELDS, train_recon
+from pipelines.reconstruction.reconstruct import load_reconstructor
+from pipelines.training.cli import main
+from tests.pipelines.reconstruction.conftest import QUIET, TINY_MODEL, TINY_TRAINING
+
+
+def _rows(run):
+    with open(run / "metrics.csv", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_resumed_run_ends_with_the_same_weights_as_an_uninterrupted_one(render_dir,
+                                                                        tmp_path) -> None:
+    whole, pieces = tmp_path / "whole", tmp_path / "pieces"
+    train_recon(render_dir, whole, TINY_MODEL, TINY_TRAINING, QUIET)
+    first = train_recon(render_dir, pieces, TINY_MODEL, TINY_TRAINING,
+                        dataclasses.replace(QUIET, max_steps=3))
+    assert first.stopped_early and first.progress.global_step == 3
+    train_recon(render_dir, pieces, TINY_MODEL, TINY_TRAINING,
+                dataclasses.replace(QUIET, resume=True))
+    a, b = (load_recon_checkpoint(run / "last.pt")["model"] for run in (whole, pieces))
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert [r["loss"] for r in _rows(whole)] == [r["loss"] for r in _rows(pieces)]
+    assert tuple(_rows(whole)[0]) == RECON_LOG_FIELDS
+    assert {r["phase"] for r in _rows(whole)} == {"train", "val"}
+    assert (whole / "best.pt").is_file()
+
+
+def test_batches_depend_on_the_seed_and_epoch_only(render_dir) -> None:
+    draws = PointDraws(64, 16, 0.01)
+    first, second = (ReconStream(render_dir, "train", 64, 0.2, draws, 2, seed=4)
+                     for _ in range(2))
+    first.set_epoch(1)
+    second.set_epoch(1, skip_batches=2)
+    batches = list(first)
+    resumed = list(second)
+    assert len(batches) == first.batches_per_epoch() == len(resumed) + 2
+    assert torch.equal(batches[2].points, resumed[0].points)
+    assert torch.equal(batches[2].images, resumed[0].images)
+    assert batches[0].images.shape == (2, 4, 64, 64)
+    assert set(torch.unique(batches[0].occupancy).tolist()) == {0.0, 1.0}
+
+
+def test_train_recon_command_trains_resumes_and_refuses_a_corrupt_checkpoint(
+        render_dir, tmp_path, capsys) -> None:
+    run = tmp_path / "run"
+    flags = ["recon", "--shards", str(render_dir), "--out", str(run), "--config", "cpu",
+             "--image-size", "64", "--channels", "8", "--feature-dim", "8", "--mlp-widths",
+             "16", "--query-points", "64", "--surface-points", "16", "--batch-size", "3",
+             "--epochs", "1", "--no-progress"]
+    assert main([*flags, "--max-steps", "1"]) == 0
+    assert load_recon_checkpoint(run / "last.pt")["progress"]["global_step"] == 1
+    assert main(["recon", "--shards", str(render_dir), "--out", str(run), "--resume",
+                 "--no-progress"]) == 0
+    assert "1 epochs" in capsys.readouterr().out
+    (run / "last.pt").write_bytes(b"not a checkpoint")
+    assert main([*flags, "--resume"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert error.startswith("train recon: error:") and "not a readable" in error
+    assert "\n" not in error
+    with pytest.raises(ValueError, match="not a readable reconstructor checkpoint"):
+        load_reconstructor(run / "last.pt")
+    assert main(["recon", "--shards", str(tmp_path), "--out", str(tmp_path / "x"),
+                 "--config", "cpu"]) == 2
+    assert "no render shards" in capsys.readouterr().err
+
+
+def test_train_laplacian_is_train_without_a_subcommand(supervision_dir, tmp_path) -> None:
+    flags = ["--shards", str(supervision_dir), "--config", "small", "--max-steps", "1",
+             "--no-progress", "--threads", "1"]
+    assert main(["laplacian", "--out", str(tmp_path / "a"), *flags]) == 0
+    assert main(["--out", str(tmp_path / "b"), *flags]) == 0
+    a, b = (torch.load(tmp_path / r / "last.pt", weights_only=True)["model"] for r in "ab")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="not a reconstructor checkpoint"):
+        load_reconstructor(tmp_path / "a" / "last.pt")
