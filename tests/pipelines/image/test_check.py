@@ -12,7 +12,8 @@ from pipelines.image.deformation import deform_image
 from pipelines.image.pixel_handles import PixelHandles, handle_displacements, lift_handles
 from pipelines.image.raster import rasterize
 from pipelines.image.weights import marching_cubes_solver
-from tests.pipelines.image.conftest import Scene, albedo, render
+from tests.fixtures.scenes import render
+from tests.pipelines.image.conftest import Scene, albedo
 
 SETTINGS = SolverSettings(workers=1)
 

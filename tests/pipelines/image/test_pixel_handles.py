@@ -74,3 +74,14 @@ def test_targets_move_by_pixels_in_the_image_plane_and_in_depth(scene: Scene) ->
                        0.5 * handle_displacements(pixels, targets, depths, camera))
     assert np.array_equal(handle_displacements(pixels, np.c_[pixels, [0, 0]], depths, camera),
                           np.zeros((2, 3)))
+
+
+def test_a_pixel_on_the_mask_but_off_the_reconstruction_names_its_line(scene: Scene,
+                                                                        tmp_path: Path) -> None:
+    recon = scene.recon
+    everywhere = np.ones_like(recon.mask)
+    handles = read_pixel_handles(_write(tmp_path / "h.txt", [[48, 20], [3, 3]]), everywhere)
+    fragments = rasterize(recon.mesh.vertices, recon.mesh.faces, recon.camera)
+    with pytest.raises(HandleFileError, match=r"line 2: the reconstruction has no surface under "
+                                              r"pixel \(3, 3\)"):
+        lift_handles(handles, fragments, recon.camera, recon.points)

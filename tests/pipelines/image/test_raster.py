@@ -10,7 +10,8 @@ import numpy as np
 from datagen.render.cameras import perspective_K, project, unproject
 from pipelines.image.raster import rasterize
 from tests.fixtures.meshes import capsule_union
-from tests.pipelines.image.conftest import SIZE, albedo, render, side_camera
+from tests.fixtures.scenes import render, side_camera
+from tests.pipelines.image.conftest import AXIS, SIZE, albedo
 
 QUAD = np.array([[0, 1, 2], [0, 2, 3]])
 
@@ -22,7 +23,7 @@ def _quad(x: float, half: float) -> np.ndarray:
 
 def test_a_square_covers_its_pixels_at_its_depth() -> None:
     mesh = capsule_union()
-    camera = side_camera(mesh)
+    camera = side_camera(mesh, SIZE, AXIS)
     vertices = _quad(0.2, 0.5)
     fragments = rasterize(vertices, QUAD, camera)
     uv, depth = project(vertices, camera)
@@ -38,7 +39,7 @@ def test_a_square_covers_its_pixels_at_its_depth() -> None:
 
 
 def test_the_nearer_surface_wins() -> None:
-    camera = side_camera(capsule_union())
+    camera = side_camera(capsule_union(), SIZE, AXIS)
     far, near = _quad(-0.3, 0.6), _quad(0.3, 0.3)
     fragments = rasterize(np.vstack([far, near]), np.vstack([QUAD, QUAD + 4]), camera)
     inner = fragments.face >= 2
@@ -48,7 +49,7 @@ def test_the_nearer_surface_wins() -> None:
 
 
 def test_perspective_depth_and_barycentrics_are_perspective_correct() -> None:
-    ortho = side_camera(capsule_union())
+    ortho = side_camera(capsule_union(), SIZE, AXIS)
     camera = dataclasses.replace(ortho, projection="perspective",
                                  K=perspective_K(40.0, SIZE, SIZE))
     tilted = _quad(0.0, 0.5) + np.array([[0.4, 0, 0], [-0.4, 0, 0], [-0.4, 0, 0], [0.4, 0, 0]])
@@ -63,7 +64,7 @@ def test_perspective_depth_and_barycentrics_are_perspective_correct() -> None:
 
 def test_coverage_agrees_with_the_opengl_back_end() -> None:
     mesh = capsule_union()
-    camera = side_camera(mesh)
+    camera = side_camera(mesh, SIZE, AXIS)
     ours = rasterize(mesh.vertices, mesh.faces, camera).mask
     theirs = render(mesh.vertices, mesh.faces, albedo(mesh.vertices), camera).mask
     # Measured: 12 of 9,216 pixels differ (silhouette pixels near 50% coverage).
