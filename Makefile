@@ -48,3 +48,4 @@ bench: setup
 	$(PY) tests/benchmarks/bench_bbw.py
 	$(PY) tests/benchmarks/bench_encoder.py
 	$(PY) tests/benchmarks/bench_engines.py
+	$(PY) tests/benchmarks/bench_image.py
