@@ -90,9 +90,10 @@ def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentP
     parser.add_argument("--mask", type=Path, default=None,
                         help="the object's mask (white on black), instead of the alpha channel")
     parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
-                        help=f"reconstructor checkpoint (default {DEFAULT_RECON})")
+                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
     parser.add_argument("--checkpoint", type=Path, default=DEFAULT_LAPLACIAN,
-                        help=f"Laplacian network checkpoint (default {DEFAULT_LAPLACIAN})")
+                        help="Laplacian network checkpoint (default "
+                        f"models/{DEFAULT_LAPLACIAN.name})")
     parser.add_argument("--weights-from", default=LEARNED, choices=WEIGHT_SOURCES,
                         help="learned: BBW on the network's Laplacian of the reconstructed "
                         "points (default); marching_cubes: on the reconstruction's own surface, "

@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-MODELS = Path(__file__).resolve().parents[2] / "models"
-# The reconstructor (`train recon`) and the Laplacian network (`train`), see models/README.md.
-DEFAULT_RECON = MODELS / "recon.pt"
-DEFAULT_LAPLACIAN = MODELS / "laplacian.pt"
+from pipelines.reconstruction.cli import DEFAULT_RECON
+
+# The reconstructor (`train recon`, its default shared with `popout reconstruct`) and the
+# Laplacian network (`train`), see models/README.md.
+DEFAULT_LAPLACIAN = DEFAULT_RECON.parent / "laplacian.pt"
+__all__ = ["DEFAULT_LAPLACIAN", "DEFAULT_RECON", "require_model"]
 _HOW = {
     "reconstructor": "train one with `train recon --shards DATA/render --out RUN` "
                      "(models/README.md) and pass --recon RUN/best.pt",

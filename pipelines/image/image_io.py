@@ -6,8 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from PIL import Image, UnidentifiedImageError
+from PIL import Image
 
+from pipelines.reconstruction.cli import read_image
 from pipelines.reconstruction.crop import object_mask
 
 # Milliseconds per GIF frame.
@@ -40,29 +41,16 @@ class Picture:
         return self.mask if self.mask_given or not self.has_alpha else None
 
 
-def _open(path: Path, what: str) -> Image.Image:
-    if not path.is_file():
-        raise FileNotFoundError(f"{what} {path} does not exist")
-    try:
-        picture = Image.open(path)
-        picture.load()
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ValueError(f"cannot read {what} {path}: {exc}") from exc
-    return picture
-
-
 def read_picture(path: Path, mask_path: Path | None = None) -> Picture:
     """The image and the object's mask: `mask_path` if given, else the image's alpha channel;
     an image with neither, or a mask that is empty, full or of another size, is an error."""
-    picture = _open(path, "image")
-    has_alpha = "A" in picture.getbands()
-    image = np.asarray(picture.convert("RGBA" if has_alpha else "RGB"))
+    image = read_image(path)
     if mask_path is not None:
-        grey = np.asarray(_open(mask_path, "mask").convert("L"))
+        grey = read_image(mask_path, "L")
         if grey.shape != image.shape[:2]:
             raise ValueError(f"mask {mask_path} is {grey.shape[1]}x{grey.shape[0]} but image "
                              f"{path} is {image.shape[1]}x{image.shape[0]}")
-    elif has_alpha:
+    elif image.shape[2] == 4:
         grey = image[..., 3]
     else:
         raise ValueError(f"image {path} has no alpha channel; give the object's mask with "
