@@ -63,13 +63,11 @@ def lift_handles(handles: PixelHandles, fragments: Fragments, camera: Camera,
                  points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each handle's nearest reconstructed point (indices [h]) and the depth [h] of the
     front-most surface point under its pixel (from the rest-pose `fragments`)."""
-    depths = np.empty(len(handles.pixels))
-    for k, (line, pixel) in enumerate(zip(handles.lines, handles.pixels, strict=True)):
-        depths[k] = fragments.depth[_pixel_index(pixel)] if _on(fragments.mask, pixel) \
-            else np.inf
-        if not np.isfinite(depths[k]):
+    for line, pixel in zip(handles.lines, handles.pixels, strict=True):
+        if not _on(fragments.mask, pixel):
             raise HandleFileError(f"handles file {handles.path} line {line}: the reconstruction "
                                   f"has no surface under pixel ({pixel[0]:g}, {pixel[1]:g})")
+    depths = np.array([fragments.depth[_pixel_index(pixel)] for pixel in handles.pixels])
     surface = _to_world(unproject(handles.pixels, depths, camera), camera)
     indices = cKDTree(points).query(surface)[1].astype(np.int64)
     unique, counts = np.unique(indices, return_counts=True)

@@ -1,7 +1,7 @@
 """`popout deform-image`: one-line errors for what a user can get wrong, and the files it
-writes. The happy path swaps only `reconstruct` for the ground-truth reconstruction (an
-untrained reconstructor's field has no surface); checkpoints, texture, weights, rendering and
-files are the real ones."""
+writes. The motion tests swap only `reconstruct` for the ground-truth reconstruction (an
+untrained reconstructor's surface is an arbitrary blob); checkpoints, texture, weights,
+rendering and files are the real ones. One test runs the fresh reconstructor itself."""
 
 from __future__ import annotations
 
@@ -105,3 +105,25 @@ def test_writes_the_image_and_the_motion(files: dict[str, Path], scene: Scene,
         assert ((out[..., 3] > 0) == moved).mean() > 0.995
     with Image.open(gif) as motion:
         assert motion.n_frames == 4
+
+
+def test_the_real_reconstructor_path(files: dict[str, Path], scene: Scene,
+                                     laplacian_checkpoint: Path, recon_checkpoint: Path,
+                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """Nothing swapped: the fresh reconstructor's surface is an arbitrary blob (seeded) that
+    covers the lower left of the cross, so handles there deform it and one on the top arm,
+    on the mask but off that surface, is a one-line error naming its line."""
+    models = ["--recon", str(recon_checkpoint), "--checkpoint", str(laplacian_checkpoint),
+              "--resolution", "16"]
+    files["handles.txt"].write_text("40 58\n44 54\n")
+    files["targets.txt"].write_text("42 58\n44 50\n")
+    gif = files["out.png"].with_suffix(".gif")
+    assert popout(_args(files, *models, "--gif", str(gif), "--frames", "3")) == 0
+    assert np.asarray(Image.open(files["out.png"])).shape == (*scene.picture.mask.shape, 4)
+    with Image.open(gif) as motion:
+        assert motion.n_frames == 3
+    files["handles.txt"].write_text("40 58\n48 20\n")
+    assert popout(_args(files, *models)) == 2
+    error = capsys.readouterr().err
+    assert "line 2: the reconstruction has no surface under pixel (48, 20)" in error
+    assert error.count("\n") == 1
