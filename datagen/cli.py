@@ -10,17 +10,19 @@ from pathlib import Path
 
 from datagen.geometry.tetwild import PRESETS, TetParams
 from datagen.jobs.engines import ENGINES, Engine
-from datagen.jobs.options import add_engine_options, add_job_options, engine_from_args
+from datagen.jobs.options import add_engine_options, add_job_options, command_engine
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.storage import absolute, local_folder, location
 from datagen.render.cli import add_render_parsers
 
 
-def _characters(args: argparse.Namespace, engine: Engine) -> int:
+def _characters(args: argparse.Namespace, engine: Engine | None = None) -> int:
     from datagen.characters.writer import write_characters
 
-    metadata = write_characters(args.out, args.subjects, args.poses, args.seed,
-                                topology=args.topology, progress=not args.quiet, engine=engine)
+    with command_engine(args, engine) as runner:
+        metadata = write_characters(args.out, args.subjects, args.poses, args.seed,
+                                    topology=args.topology, progress=not args.quiet,
+                                    engine=runner)
     print(f"wrote {args.subjects * args.poses} meshes to {args.out} (metadata: {metadata})")
     return 0
 
@@ -50,7 +52,7 @@ def _tet_threads(args: argparse.Namespace) -> int:
     return 0 if args.engine == "local" and args.workers <= 1 else 1
 
 
-def _supervise(args: argparse.Namespace, engine: Engine) -> int:
+def _supervise(args: argparse.Namespace, engine: Engine | None = None) -> int:
     from datagen.jobs.sources import find_meshes
     from datagen.supervise.stage import supervision_stage
 
@@ -73,9 +75,10 @@ def _supervise(args: argparse.Namespace, engine: Engine) -> int:
         timeout=args.timeout,
         threads=_tet_threads(args),
     )
-    summary = run_stage(stage, items, args.out, engine=engine, progress=not args.quiet,
-                        input_failures=input_failures, retry_failed=args.retry_failed,
-                        inputs_root=absolute(args.meshes))
+    with command_engine(args, engine) as runner:
+        summary = run_stage(stage, items, args.out, engine=runner, progress=not args.quiet,
+                            input_failures=input_failures, retry_failed=args.retry_failed,
+                            inputs_root=absolute(args.meshes))
     _print_summary(summary, args.out, "supervision")
     return 0 if summary.ok else 1
 
@@ -132,7 +135,7 @@ def _add_supervise(commands: argparse._SubParsersAction) -> None:
                         help="seconds before one tetrahedralization is abandoned")
     parser.add_argument("--tet-threads", type=int, default=None,
                         help="fTetWild threads (default: all with one worker, else 1)")
-    parser.set_defaults(stage=_supervise)
+    parser.set_defaults(func=_supervise)
 
 
 def _add_characters(commands: argparse._SubParsersAction) -> None:
@@ -151,7 +154,7 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
                         help="anny topology (default: the single-piece watertight one)")
     add_engine_options(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
-    parser.set_defaults(stage=_characters)
+    parser.set_defaults(func=_characters)
 
 
 def _add_creatures(commands: argparse._SubParsersAction) -> None:
@@ -231,9 +234,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     os.environ.setdefault("WARP_CACHE_PATH", str(Path(".cache/warp").resolve()))
     args = build_parser().parse_args(argv)
     try:
-        if hasattr(args, "stage"):
-            with engine_from_args(args) as engine:
-                return args.stage(args, engine)
         return args.func(args)
     except (FileNotFoundError, NotADirectoryError, ValueError, RuntimeError) as exc:
         print(f"error: {exc}", file=sys.stderr)

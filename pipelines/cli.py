@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from datagen.jobs.options import add_engine_options, engine_from_args
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.blend import deform_affine, deform_points
 from pipelines.deform.handle_files import read_handles, read_targets
@@ -95,7 +96,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     methods = _methods(args, settings)
     start = time.perf_counter()
     cache = WeightCache(args.cache) if args.cache is not None else None
-    result = evaluate(args.shards, methods, config, progress=not args.quiet, cache=cache)
+    with engine_from_args(args) as engine:
+        result = evaluate(args.shards, methods, config, progress=not args.quiet, cache=cache,
+                          engine=engine)
     seconds = time.perf_counter() - start
     paths = write_tables(result, args.out)
     figures = write_figures(result, args.out / "figures")
@@ -212,6 +215,7 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--figures", type=int, default=2,
                         help="shapes to draw weight and deformation pictures of (default 2)")
     _add_run_options(parser)
+    add_engine_options(parser)
     parser.set_defaults(func=_evaluate)
 
 

@@ -68,7 +68,7 @@ def run_workflow(workflow: Workflow, out: str | Path, engine: str | None = None,
         for argv in steps:
             print(f"== datagen {' '.join(argv)}", flush=True)
             args = build_parser().parse_args(argv)
-            code = args.stage(args, runner) if hasattr(args, "stage") else args.func(args)
+            code = args.func(args, runner) if hasattr(args, "engine") else args.func(args)
             if code >= 2:
                 return code
             status = max(status, code)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 from datagen.jobs.engines import ENGINES, Engine, make_engine
 
@@ -22,6 +24,17 @@ def add_engine_options(parser: argparse.ArgumentParser) -> None:
 def engine_from_args(args: argparse.Namespace) -> Engine:
     """The engine that --engine, --address and --workers name."""
     return make_engine(args.engine, workers=args.workers, address=args.address)
+
+
+@contextmanager
+def command_engine(args: argparse.Namespace, engine: Engine | None = None) -> Iterator[Engine]:
+    """The engine a stage command runs on: the caller's (a workflow shares one across its
+    stages), else the one its flags name, closed when the command ends."""
+    if engine is not None:
+        yield engine
+        return
+    with engine_from_args(args) as own:
+        yield own
 
 
 def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:

@@ -15,7 +15,7 @@ from typing import Any
 
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.engines import Engine
-from datagen.jobs.options import add_job_options
+from datagen.jobs.options import add_job_options, command_engine
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
 from datagen.jobs.storage import absolute, location
@@ -123,7 +123,7 @@ def _print_summary(summary: RunSummary, out: str | Path) -> None:
         print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
 
 
-def _render_command(args: argparse.Namespace, engine: Engine) -> int:
+def _render_command(args: argparse.Namespace, engine: Engine | None = None) -> int:
     job = job_from_args(args)
     items, input_failures = find_meshes(args.meshes, STAGE)
     if not items and not input_failures:
@@ -133,10 +133,11 @@ def _render_command(args: argparse.Namespace, engine: Engine) -> int:
     for failure in input_failures:
         print(f"FAILED {failure['source']} [{failure['step']}] {failure['message']}",
               file=sys.stderr)
-    summary = run_stage(render_stage(job, args.shard_size), items, args.out,
-                        engine=engine, progress=not args.quiet,
-                        input_failures=input_failures, retry_failed=args.retry_failed,
-                        inputs_root=absolute(args.meshes))
+    with command_engine(args, engine) as runner:
+        summary = run_stage(render_stage(job, args.shard_size), items, args.out,
+                            engine=runner, progress=not args.quiet,
+                            input_failures=input_failures, retry_failed=args.retry_failed,
+                            inputs_root=absolute(args.meshes))
     _print_summary(summary, args.out)
     return 0 if summary.ok else 1
 
@@ -169,7 +170,7 @@ def _add_render(commands: argparse._SubParsersAction) -> None:
         group = parser.add_argument_group(GROUPS[cls]) if cls in GROUPS else parser
         add_options(group, cls, specs=specs)
     add_job_options(parser, shard_size=4)
-    parser.set_defaults(stage=_render_command)
+    parser.set_defaults(func=_render_command)
 
 
 def _add_preview(commands: argparse._SubParsersAction) -> None:

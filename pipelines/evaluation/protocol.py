@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from pipelines.data.index import index_shards
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
@@ -45,6 +46,8 @@ from schemas.conventions import TOUCH_DISTANCE, keyed_rng
 METRICS = ("weight_l1", "chamfer", "hausdorff")
 # The method name of the reference weights in failures and pictures.
 REFERENCE = "reference"
+# Other poses' surfaces, read once per process (cleared by every `evaluate`).
+_surfaces = functools.lru_cache(maxsize=64)(read_surface)
 
 
 @dataclass(frozen=True)
@@ -317,8 +320,31 @@ def spread(refs: list[RowRef], count: int | None) -> list[RowRef]:
     return [refs[i] for i in np.linspace(0, len(refs) - 1, count).round().astype(int)]
 
 
+def _evaluate_shape(task: tuple[int, RowRef], refs: list[RowRef],
+                    methods: dict[str, WeightMethod], config: EvalConfig,
+                    cache: WeightCache | None) -> EvalResult:
+    """One shape's records, failures and (for the first shapes) pictures' arrays: the task an
+    engine runs, in-process or in a worker."""
+    index, ref = task
+    part = EvalResult(config, list(methods), [ref.mesh_id])
+    run = _ShapeRun(load_shape(ref), refs, config, _surfaces)
+    detail = ShapeDetail(ref.mesh_id, run.shape.points) if index < config.detail_shapes else None
+    reported = _reference(run, part, detail)
+    report_progress(1)
+    if reported:
+        for name, method in methods.items():
+            _run_method(run, name, method, part, detail, cache)
+            report_progress(1)
+        if detail is not None:
+            part.details.append(detail)
+    else:
+        report_progress(len(methods))
+    return part
+
+
 def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConfig,
-             progress: bool = True, cache: WeightCache | None = None) -> EvalResult:
+             progress: bool = True, cache: WeightCache | None = None,
+             engine: Engine | None = None) -> EvalResult:
     """Run the benchmark on `config.split` of a `DATA/supervision` folder.
 
     Parameters
@@ -334,6 +360,8 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     cache
         Where cacheable methods (the baselines) keep their weights, to skip recomputing them
         on a rerun; None computes everything.
+    engine
+        Maps the shapes (each independent of the others) onto workers; default in-process.
     """
     refs = list(index_shards(directory, config.split).refs)
     if not refs:
@@ -345,28 +373,28 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     result = EvalResult(config, list(methods), [r.mesh_id for r in chosen],
                         {name: m.given for name, m in methods.items()},
                         {name: m.group for name, m in methods.items()})
-    surfaces = functools.lru_cache(maxsize=64)(read_surface)
+    _surfaces.cache_clear()
+    engine = engine or LocalEngine()
+    work = functools.partial(_evaluate_shape, refs=refs, methods=methods, config=config,
+                             cache=cache)
+    shapes: dict[int, EvalResult] = {}
     bar = tqdm(total=len(chosen) * (len(methods) + 1), disable=not progress, unit="step")
-    for index, ref in enumerate(chosen):
-        run = _ShapeRun(load_shape(ref), refs, config, surfaces)
-        detail = ShapeDetail(ref.mesh_id, run.shape.points) \
-            if index < config.detail_shapes else None
-        bar.set_description(f"{ref.mesh_id}: {REFERENCE}")
-        reported = len(result.failures)
-        if _reference(run, result, detail):
-            for name, method in methods.items():
-                bar.set_description(f"{ref.mesh_id}: {name}")
-                _run_method(run, name, method, result, detail, cache)
-                bar.update()
-            if detail is not None:
-                result.details.append(detail)
-        else:
-            bar.update(len(methods))
-        bar.update()
-        for failure in result.failures[reported:]:
+    for outcome in engine.map(work, list(enumerate(chosen)), bar.update):
+        if outcome.error is not None:
+            raise RuntimeError(f"shape {chosen[outcome.index].mesh_id} was lost: "
+                               f"{outcome.error}; rerun (with --cache, finished baselines "
+                               "are kept)")
+        if not engine.live_progress:
+            bar.update(len(methods) + 1)
+        shapes[outcome.index] = outcome.value
+        for failure in outcome.value.failures:
             tqdm.write(f"FAILED {failure['mesh_id']} {failure['method']} "
                        f"h={failure['handles']}: {failure['error']}: {failure['message']}",
                        file=sys.stderr)
+    for index in sorted(shapes):
+        result.records += shapes[index].records
+        result.failures += shapes[index].failures
+        result.details += shapes[index].details
     bar.close()
     return result
 
