@@ -64,8 +64,9 @@ def test_a_given_mask_replaces_alpha_and_missing_masks_are_one_line_errors(
     rgb = capsules_rgba[..., :3]
     mask = capsules_rgba[..., 3] > 127
     hidden = result.mesh.vertices[:5] * 0.5
+    binary_alpha = np.dstack([rgb, mask.astype(np.uint8) * 255])
     np.testing.assert_allclose(texture(model, rgb, result.camera, hidden, mask=mask),
-                               texture(model, capsules_rgba, result.camera, hidden), atol=1e-6)
+                               texture(model, binary_alpha, result.camera, hidden), atol=1e-6)
     with pytest.raises(ValueError, match="no alpha channel and no mask") as error:
         reconstruct(rgb, None, model)
     assert "\n" not in str(error.value)
