@@ -31,6 +31,9 @@ def _deform_image(args: argparse.Namespace) -> int:
     handles = read_pixel_handles(args.handles, picture.mask)
     targets = read_pixel_targets(args.targets, len(handles.pixels))
     settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    frames = args.frames if args.frames is not None else DEFAULT_FRAMES if args.gif else 1
+    if frames < 1:
+        raise ValueError("--frames must be at least 1")
     recon_path = require_model(args.recon, "reconstructor")
     if args.weights_from == LEARNED:
         checkpoint = require_model(args.checkpoint, "Laplacian network")
@@ -44,7 +47,6 @@ def _deform_image(args: argparse.Namespace) -> int:
     recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
                         resolution=args.resolution)
     reconstructed = time.perf_counter() - start
-    frames = args.frames or (DEFAULT_FRAMES if args.gif else 1)
     try:
         result = deform_image(picture, recon, handles, targets, solver,
                               partial(texture, recon_model, picture.image, recon.camera,

@@ -50,7 +50,7 @@ def deform_image(picture: Picture, recon: Reconstruction, handles: PixelHandles,
     number of frames from the rest pose (t = 0, only when frames > 1) to the target (t = 1).
     """
     if frames < 1:
-        raise ValueError("--frames must be at least 1")
+        raise ValueError("frames must be at least 1")
     clock = time.perf_counter()
     rest = np.asarray(recon.mesh.vertices, dtype=np.float64)
     faces = np.asarray(recon.mesh.faces, dtype=np.int64)

@@ -1,5 +1,6 @@
 """Seconds per stage of `popout deform-image` on an anny body at 512 x 512: reconstruct,
-Laplacian prediction, BBW, render, inpaint, for learned and marching-cubes weights.
+Laplacian prediction, BBW, render, inpaint, for learned and marching-cubes weights; then the
+image-space check of both results against the body deformed by its ground-truth weights.
 
 With trained models (models/recon.pt and models/laplacian.pt, or --recon/--checkpoint) the
 reconstruction is the reconstructor's. Without them it says so and times stand-ins: the body's
@@ -40,10 +41,16 @@ from datagen.render.materials import AlbedoRanges, mesh_material  # noqa: E402
 from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
+from pipelines.image.check import ground_truth_deformation, image_scores  # noqa: E402
 from pipelines.image.defaults import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E402
 from pipelines.image.deformation import STAGES, deform_image  # noqa: E402
 from pipelines.image.image_io import Picture, write_png  # noqa: E402
-from pipelines.image.pixel_handles import PixelHandles  # noqa: E402
+from pipelines.image.pixel_handles import (  # noqa: E402
+    PixelHandles,
+    handle_displacements,
+    lift_handles,
+)
+from pipelines.image.raster import rasterize  # noqa: E402
 from pipelines.image.weights import (  # noqa: E402
     WEIGHT_SOURCES,
     learned_solver,
@@ -118,6 +125,19 @@ def handle_pixels(mask: np.ndarray, count: int, seed: int) -> tuple[np.ndarray, 
     return pixels[:, :2], np.c_[np.round(moved[:, :2]), np.zeros(count)]
 
 
+def truth_picture(mesh: trimesh.Trimesh, colours: np.ndarray, camera: Camera,
+                  handles: PixelHandles, targets: np.ndarray,
+                  settings: SolverSettings) -> Picture:
+    """The body deformed by its ground-truth weights for the same handle pixels and targets
+    (lifted on the body itself) and drawn with the input's camera and colours."""
+    vertices = np.asarray(mesh.vertices)
+    fragments = rasterize(vertices, mesh.faces, camera)
+    indices, depths = lift_handles(handles, fragments, camera, vertices)
+    moved = ground_truth_deformation(mesh, vertices[indices], handle_displacements(
+        handles.pixels, targets, depths, camera), settings)
+    return render(moved, mesh.faces, colours, camera)
+
+
 def main() -> None:
     """Build the scene, run deform-image once per weight source, print seconds per stage."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -166,13 +186,25 @@ def main() -> None:
         hidden = partial(texture, recon_model, picture.image, recon.camera)
         print(f"{'weights':<16}{'reconstruct':>12}" + "".join(f"{s:>11}" for s in STAGES)
               + f"{'total':>9}")
+        results = {}
         for name in WEIGHT_SOURCES:
-            result = deform_image(picture, recon, handles, targets, solvers[name], hidden)
-            total = recon_seconds + sum(result.seconds.values())
+            results[name] = deform_image(picture, recon, handles, targets, solvers[name], hidden)
+            seconds = results[name].seconds
             print(f"{name:<16}{recon_seconds:>12.2f}"
-                  + "".join(f"{result.seconds[s]:>11.2f}" for s in STAGES) + f"{total:>9.2f}")
+                  + "".join(f"{seconds[s]:>11.2f}" for s in STAGES)
+                  + f"{recon_seconds + sum(seconds.values()):>9.2f}")
+        truth = truth_picture(mesh, colours, camera, handles, targets, settings)
+        print("image check against the ground-truth deformation (mask IoU, PSNR and SSIM on "
+              "the object):")
+        for name, result in results.items():
+            ours = result.frames[-1]
+            scores = image_scores(ours[..., :3], ours[..., 3] > 0, truth.rgb, truth.mask)
+            print(f"{name:<16}IoU {scores.mask_iou:.3f}  PSNR {scores.psnr:.1f} dB  "
+                  f"SSIM {scores.ssim:.3f}")
             if args.out is not None:
-                write_png(args.out / f"deformed_{name}.png", result.frames[-1])
+                write_png(args.out / f"deformed_{name}.png", ours)
+        if args.out is not None:
+            write_png(args.out / "truth.png", truth.image)
         if args.out is not None:
             write_png(args.out / "input.png", picture.image)
 
