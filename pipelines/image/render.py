@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
+from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from datagen.render.cameras import Camera, project
@@ -93,10 +93,9 @@ def _shown(uv: np.ndarray, depth: np.ndarray, mask: np.ndarray, rest_fragments: 
 def _sample(image: np.ndarray, mask: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear input colours [n, 3] in [0, 1] at pixel positions [n, 2], from the object's
     pixels only (mask-weighted), so the background does not bleed in at the silhouette."""
-    weight = mask.astype(np.float32)
-    layers = np.dstack([image.astype(np.float32) / 255.0 * weight[..., None], weight])
-    map_u = uv[:, 0].astype(np.float32).reshape(1, -1)
-    map_v = uv[:, 1].astype(np.float32).reshape(1, -1)
-    sampled = cv2.remap(layers, map_u, map_v, cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_REPLICATE)[0]
+    weight = mask.astype(np.float64)
+    layers = np.dstack([image.astype(np.float64) / 255.0 * weight[..., None], weight])
+    at = np.stack([uv[:, 1], uv[:, 0]])
+    sampled = np.stack([ndimage.map_coordinates(layers[..., c], at, order=1, mode="nearest")
+                        for c in range(4)], axis=1)
     return sampled[:, :3] / np.maximum(sampled[:, 3:], 1e-6)

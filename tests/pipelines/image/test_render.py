@@ -3,9 +3,12 @@ texture where it was hidden."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import trimesh
 
+from datagen.render.cameras import orthographic_K
 from pipelines.image.raster import rasterize
 from pipelines.image.render import carry_weights, render_deformed
 from tests.pipelines.image.conftest import Scene
@@ -41,3 +44,17 @@ def test_carried_weights_keep_unit_row_sums_and_follow_the_nearest_points() -> N
     carried = carry_weights(points, weights, points[:10] + 1e-9)
     assert np.allclose(carried.sum(axis=1), 1.0)
     assert np.allclose(carried, weights[:10], atol=1e-6)
+
+
+def test_an_object_larger_than_opencvs_remap_limit_reads_its_own_colours(scene: Scene) -> None:
+    """A square filling a 256 x 256 image (65,536 pixels; OpenCV's remap stops at 32,767)."""
+    camera = dataclasses.replace(scene.recon.camera, width=256, height=256,
+                                 K=orthographic_K(0.5, 256, 256))
+    square = np.array([[0.0, -1, -1], [0, 1, -1], [0, 1, 1], [0, -1, 1]])
+    faces = np.array([[0, 1, 2], [0, 2, 3]])
+    image = np.random.default_rng(0).integers(0, 256, (256, 256, 3), dtype=np.uint8)
+    rest_fragments = rasterize(square, faces, camera)
+    render = render_deformed(square, square, faces, camera, image, rest_fragments.mask,
+                             rest_fragments, lambda points: np.zeros((len(points), 3)))
+    assert render.mask.all() and not render.hidden.any()
+    assert np.array_equal(np.round(render.rgb * 255).astype(np.uint8), image)
