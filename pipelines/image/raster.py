@@ -16,8 +16,8 @@ import numpy as np
 
 from datagen.render.cameras import Camera, project
 
-# Candidate (triangle, pixel) pairs processed at once: bounds memory to ~100 MB.
-_CHUNK = 2_000_000
+# Candidate (triangle, pixel) pairs processed at once: about 160 bytes each at the peak.
+_CHUNK = 500_000
 # Coverage tolerance on barycentric coordinates, so pixels on a shared edge are not lost.
 _EDGE = -1e-9
 
