@@ -7,6 +7,7 @@ import time
 from functools import partial
 from pathlib import Path
 
+from datagen.geometry import PRESETS
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
 from pipelines.image.defaults import DEFAULT_LAPLACIAN, DEFAULT_RECON, require_model
@@ -45,7 +46,7 @@ def _deform_image(args: argparse.Namespace) -> int:
     recon_model = load_reconstructor(recon_path)
     start = time.perf_counter()
     recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
-                        resolution=args.resolution)
+                        resolution=args.resolution, tet_quality=args.tet_quality)
     reconstructed = time.perf_counter() - start
     try:
         result = deform_image(picture, recon, handles, targets, solver,
@@ -102,6 +103,10 @@ def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentP
                         "tetrahedralized (fTetWild) with libigl's cotangent Laplacian")
     parser.add_argument("--resolution", type=int, default=128,
                         help="marching-cubes grid of the reconstruction (default 128)")
+    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
+                        help="fTetWild preset of the reconstructed points, as `datagen "
+                        "supervise --quality`: use the one the Laplacian network was trained "
+                        "on (default: fast)")
     parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
     parser.set_defaults(func=_deform_image)
     return parser
