@@ -38,6 +38,7 @@ __all__ = [
     "BBWSettings",
     "BBWSolution",
     "bbw_weights",
+    "handle_part_weights",
     "solve_bbw",
 ]
 
@@ -88,6 +89,21 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
         raise BBWConvergenceError("some vertices got zero weight from every handle; "
                                   "the energy matrix does not connect them to any handle")
     return raw / sums
+
+
+def handle_part_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
+                        max_iter: int = 100, workers: int | None = None) -> np.ndarray:
+    """`bbw_weights` on the connected parts of A that hold a handle; the other vertices get
+    zero rows (a reconstruction's floating debris, which no handle moves)."""
+    A = sp.csr_matrix(A)
+    handles = np.asarray(handles)
+    _, part = connected_components(A, directed=False)
+    kept = np.isin(part, part[handles])
+    ids = np.flatnonzero(kept)
+    local = np.cumsum(kept) - 1
+    weights = np.zeros((A.shape[0], len(handles)))
+    weights[ids] = bbw_weights(A[ids][:, ids], local[handles], tol, max_iter, workers)
+    return weights
 
 
 def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,

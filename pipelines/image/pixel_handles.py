@@ -13,10 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from datagen.render.cameras import Camera, unproject
 from pipelines.deform.handle_files import HandleFileError, numbered_lines, parse_floats
+from pipelines.evaluation.baselines.reconstruction import handle_vertices
 from pipelines.image.raster import Fragments
 
 
@@ -37,11 +37,18 @@ def read_pixel_handles(path: Path, mask: np.ndarray) -> PixelHandles:
     if any(len(t) != 2 for t in tokens):
         raise HandleFileError(f"handles file {path}: each line must be a pixel 'u v'")
     pixels = parse_floats(path, tokens, 2, "handles")
-    for (line, _), pixel in zip(numbered, pixels, strict=True):
+    lines = np.array([line for line, _ in numbered])
+    for line, pixel in zip(lines, pixels, strict=True):
         if not _on(mask, pixel):
             raise HandleFileError(f"handles file {path} line {line}: pixel "
                                   f"({pixel[0]:g}, {pixel[1]:g}) is off the object")
-    return PixelHandles(path, pixels, np.array([line for line, _ in numbered]))
+    _, first, inverse = np.unique(pixels, axis=0, return_index=True, return_inverse=True)
+    repeated = np.flatnonzero(first[inverse.ravel()] != np.arange(len(pixels)))
+    if len(repeated):
+        again = repeated[0]
+        raise HandleFileError(f"handles file {path} lines {lines[first[inverse.ravel()][again]]} "
+                              f"and {lines[again]} give the same pixel; give distinct handles")
+    return PixelHandles(path, pixels, lines)
 
 
 def read_pixel_targets(path: Path, count: int) -> np.ndarray:
@@ -61,22 +68,19 @@ def read_pixel_targets(path: Path, count: int) -> np.ndarray:
 
 def lift_handles(handles: PixelHandles, fragments: Fragments, camera: Camera,
                  points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Each handle's nearest reconstructed point (indices [h]) and the depth [h] of the
-    front-most surface point under its pixel (from the rest-pose `fragments`)."""
+    """Each handle's reconstructed point (indices [h]: the nearest, or the nearest one no
+    earlier handle took, so that handles a few pixels apart stay distinct) and the depth [h] of
+    the front-most surface point under its pixel (from the rest-pose `fragments`)."""
     for line, pixel in zip(handles.lines, handles.pixels, strict=True):
         if not _on(fragments.mask, pixel):
             raise HandleFileError(f"handles file {handles.path} line {line}: the reconstruction "
                                   f"has no surface under pixel ({pixel[0]:g}, {pixel[1]:g})")
     depths = np.array([fragments.depth[_pixel_index(pixel)] for pixel in handles.pixels])
+    if len(handles.pixels) >= len(points):
+        raise HandleFileError(f"handles file {handles.path} has {len(handles.pixels)} handles "
+                              f"but the reconstruction only {len(points)} points")
     surface = _to_world(unproject(handles.pixels, depths, camera), camera)
-    indices = cKDTree(points).query(surface)[1].astype(np.int64)
-    unique, counts = np.unique(indices, return_counts=True)
-    if (counts > 1).any():
-        shared = indices == unique[counts > 1][0]
-        a, b = handles.lines[shared][:2]
-        raise HandleFileError(f"handles file {handles.path} lines {a} and {b} lift to the same "
-                              "reconstructed point; move them apart")
-    return indices, depths
+    return handle_vertices(points, surface), depths
 
 
 def handle_displacements(pixels: np.ndarray, targets: np.ndarray, depths: np.ndarray,

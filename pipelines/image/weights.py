@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pipelines.deform.bbw import bbw_weights
+from pipelines.deform.bbw import handle_part_weights
 from pipelines.evaluation.baselines.reconstruction import surface_tets
 from pipelines.evaluation.methods import SolverSettings, WeightSolver
 from pipelines.inference.predict import InferenceSettings, learned_energy
@@ -31,10 +31,11 @@ WEIGHT_SOURCES = (LEARNED, MARCHING_CUBES)
 def learned_solver(recon: Reconstruction, model: LaplacianNet, inference: InferenceSettings,
                    settings: SolverSettings) -> WeightSolver:
     """BBW on A = L M^-1 L + eps I predicted by the network for the reconstructed points
-    (normalized to the unit sphere, the frame it was trained in)."""
+    (normalized to the unit sphere, the frame it was trained in); points in parts of A that
+    hold no handle (floating debris) get zero weights, as the marching-cubes solver's do."""
     A = learned_energy(model, to_unit_sphere(recon.points)[0], inference, settings.eps)
-    return lambda handles: bbw_weights(A, handles, settings.tol, settings.max_iter,
-                                       settings.workers)
+    return lambda handles: handle_part_weights(A, handles, settings.tol, settings.max_iter,
+                                               settings.workers)
 
 
 def marching_cubes_solver(recon: Reconstruction, settings: SolverSettings,

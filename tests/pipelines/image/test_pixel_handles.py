@@ -57,10 +57,15 @@ def test_handles_lift_to_the_front_surface(scene: Scene, tmp_path: Path) -> None
     # Every handle sits on the front of the cross (x = 0.3), not on its back (x = -0.3).
     assert np.allclose(depths, recon.camera.distance - 0.3, atol=0.02)
     assert np.abs(recon.points[indices] - scene.handle_points).max() < 0.1
-    twice = _write(tmp_path / "twice.txt", scene.pixels()[[0, 0]])
-    with pytest.raises(HandleFileError, match="lines 1 and 2 lift to the same reconstructed"):
-        lift_handles(read_pixel_handles(twice, recon.mask), fragments, recon.camera,
-                     recon.points)
+    twice = _write(tmp_path / "twice.txt", scene.pixels()[[0, 1, 0]])
+    with pytest.raises(HandleFileError, match="lines 1 and 3 give the same pixel"):
+        read_pixel_handles(twice, recon.mask)
+    # Neighbouring pixels get distinct points even where they share the nearest one.
+    close = read_pixel_handles(_write(tmp_path / "close.txt", scene.pixels()[[4, 4]] + [[0, 0],
+                                                                                    [1, 0]]),
+                               recon.mask)
+    indices, _ = lift_handles(close, fragments, recon.camera, recon.points)
+    assert indices[0] != indices[1]
 
 
 def test_targets_move_by_pixels_in_the_image_plane_and_in_depth(scene: Scene) -> None:
