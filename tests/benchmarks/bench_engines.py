@@ -7,7 +7,7 @@ task (no-op units through the runner) and of the whole run beyond start-up, each
 a unit's measured work (goal: under 5%); and a paper-scale estimate: 2.5k shapes on N workers
 from the measured per-shape cost.
 
-    .venv/bin/python tests/benchmarks/bench_engines.py [--meshes DIR] [--shapes 8] [--quality fast]
+    .venv/bin/python tests/benchmarks/bench_engines.py [--meshes DIR] [--shapes 8] [--ray-first]
 """
 
 from __future__ import annotations
@@ -100,12 +100,16 @@ def main() -> None:
     parser.add_argument("--shapes", type=int, default=8, help="fixture shapes (no --meshes)")
     parser.add_argument("--quality", choices=sorted(PRESETS), default="fast")
     parser.add_argument("--noop-units", type=int, default=40)
+    parser.add_argument("--ray-first", action="store_true",
+                        help="run the Ray job before the local one (to see the order's effect "
+                        "on a loaded machine)")
     args = parser.parse_args()
     root = Path(tempfile.mkdtemp(prefix="bench-engines-"))
     try:
         meshes = args.meshes or bench_meshes(root, args.shapes)
-        local_wall, local_work = run_supervise(LocalEngine(WORKERS), meshes, root / "local",
-                                               args.quality)
+        if not args.ray_first:
+            local_wall, local_work = run_supervise(LocalEngine(WORKERS), meshes, root / "local",
+                                                   args.quality)
         start = time.perf_counter()
         ray.init(num_cpus=WORKERS, include_dashboard=False, log_to_driver=False)
         ray.get(ray.remote(lambda: None).remote())
@@ -113,21 +117,25 @@ def main() -> None:
         ray_wall, ray_work = run_supervise(RayEngine(), meshes, root / "ray", args.quality)
         noop_ray = noop_overhead(RayEngine(), root / "noop-ray", args.noop_units)
         ray.shutdown()
+        if args.ray_first:
+            local_wall, local_work = run_supervise(LocalEngine(WORKERS), meshes, root / "local",
+                                                   args.quality)
         noop_local = noop_overhead(LocalEngine(WORKERS), root / "noop-local", args.noop_units)
-        report(len(local_work), local_wall, local_work, startup, ray_wall, ray_work, noop_ray,
-               noop_local)
+        report(len(local_work), args.quality, local_wall, local_work, startup, ray_wall,
+               ray_work, noop_ray, noop_local)
     finally:
         shutil.rmtree(root, ignore_errors=True)
 
 
-def report(units: int, local_wall: float, local_work: list[float], startup: float,
+def report(units: int, quality: str, local_wall: float, local_work: list[float], startup: float,
            ray_wall: float, ray_work: list[float], noop_ray: float, noop_local: float) -> None:
     """Print the figures."""
     work = statistics.mean(local_work + ray_work)
     # slot time a run spent beyond its units' work, per unit
     beyond = {name: (wall * WORKERS - sum(unit_work)) / units for name, wall, unit_work in
               (("local", local_wall, local_work), ("ray", ray_wall, ray_work))}
-    print(f"supervise, {units} shapes, one per unit, {WORKERS} workers, fresh tet caches")
+    print(f"supervise --quality {quality}, {units} shapes, one per unit, {WORKERS} workers, "
+          "fresh tet caches, one fTetWild thread per unit")
     print(f"  mean work per unit (measured in the worker): {work:.2f} s "
           f"(local {statistics.mean(local_work):.2f}, ray {statistics.mean(ray_work):.2f})")
     print(f"  wall: local pool {local_wall:.1f} s, ray {ray_wall:.1f} s after a "
@@ -139,8 +147,8 @@ def report(units: int, local_wall: float, local_work: list[float], startup: floa
           f"{noop_local * 1e3:.0f} ms on the local pool; ray's is {noop_ray / work:.2%} of a "
           f"unit's work (goal < 5%)")
     per_shape = work + noop_ray
-    print(f"paper scale: {PAPER_SHAPES} shapes at {per_shape:.2f} s each "
-          f"(these shapes; an anny body at the default preset is 20-90 s of fTetWild)")
+    print(f"paper scale: {PAPER_SHAPES} shapes at the measured {per_shape:.2f} s each "
+          "(work + ray's per-unit overhead) plus one start-up")
     for workers in (2, 16, 64, 256):
         hours = (startup + PAPER_SHAPES * per_shape / workers) / 3600
         print(f"  {workers:4d} workers: {hours:6.2f} h")
