@@ -11,6 +11,7 @@ seconds is cancelled and reported lost; a rerun of the command retries it.
 from __future__ import annotations
 
 import os
+import socket
 import time
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
@@ -23,6 +24,7 @@ from datagen.jobs.engines import Engine, Outcome, Progress
 # Environment a worker on another node needs for the stages to behave as on the driver.
 FORWARDED_ENV = ("ANNY_CACHE_DIR", "WARP_CACHE_PATH", "PYOPENGL_PLATFORM")
 POLL_SECONDS = 1.0
+CONNECT_SECONDS = 5.0
 
 
 class UnitTimeoutError(TimeoutError):
@@ -31,6 +33,18 @@ class UnitTimeoutError(TimeoutError):
 
 def _run(fn: Callable[[Any], Any], task: Any) -> Any:
     return fn(task)
+
+
+def _check_reachable(address: str) -> None:
+    """Fail in seconds on a HOST:PORT nobody answers on (Ray itself retries for minutes)."""
+    host, _, port = address.rpartition(":")
+    if "://" in address or not port.isdigit():
+        return  # "auto" or a ray:// client address: Ray resolves those itself
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_SECONDS).close()
+    except OSError as exc:
+        raise ValueError(f"cannot reach a Ray cluster at {address}: nothing answers there "
+                         f"within {CONNECT_SECONDS:g} s ({exc.strerror or exc})") from exc
 
 
 class RayEngine(Engine):
@@ -77,10 +91,11 @@ class RayEngine(Engine):
         else:
             env = {k: os.environ[k] for k in FORWARDED_ENV if k in os.environ}
             options["runtime_env"] = {"env_vars": env}
+            _check_reachable(self.address)
         try:
             ray.init(address=self.address, **options)
         except (ConnectionError, RuntimeError) as exc:
-            raise RuntimeError(f"cannot reach a Ray cluster at {self.address}: {exc}") from exc
+            raise ValueError(f"cannot reach a Ray cluster at {self.address}: {exc}") from exc
         self._started = True
 
     def slots(self) -> int:

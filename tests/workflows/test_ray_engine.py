@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 from datagen.jobs.engines import LocalEngine
 from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.jobs.runner import read_failures, run_stage
+from tests.conftest import run_datagen
 from tests.fixtures.meshes import write_good_meshes
 from tests.workflows.stages import KIND, text_inputs, text_stage
 from workflows.execute import run_workflow, stage_folders
@@ -148,3 +149,13 @@ def test_local_pool_and_ray_agree_on_a_stage_without_native_code(ray_cluster: st
     for name in _files(tmp_path / "local"):
         assert (tmp_path / "local" / KIND / name).read_bytes() == (
             tmp_path / "ray" / KIND / name).read_bytes()
+
+
+def test_an_address_nobody_answers_on_is_one_line(tmp_path: Path) -> None:
+    write_good_meshes(tmp_path / "meshes")
+    done = run_datagen("supervise", "--meshes", str(tmp_path / "meshes"), "--out",
+                       str(tmp_path / "data"), "--engine", "ray", "--address", "127.0.0.1:1",
+                       "--quiet", check=False)
+    assert done.returncode == 2
+    assert done.stderr.startswith("error: cannot reach a Ray cluster at 127.0.0.1:1: ")
+    assert done.stderr.count("\n") == 1
