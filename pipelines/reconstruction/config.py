@@ -7,10 +7,12 @@ JSON in every checkpoint; their option fields are `train recon`'s flags.
 
 Presets:
 - "paper": PIFu's sizes (512 x 512 input, 4 stacked hourglasses of depth 2 and width 256, the
-  MLP 257-1024-512-256-128-1 with skips, 5,000 query points per view) and Tex-PIFu's texture
-  branch (its own image filter, RGB at 5,000 jittered surface points), for a GPU.
-- "cpu": 256 x 256 input, one hourglass of width 48, a 128-64-32 MLP and 1,024 query points
-  per view, sized to train on a few hundred views in about an hour on 1-2 CPU cores.
+  MLP 257-1024-512-256-128-1 with skips, PIFu's ConvBlocks, 5,000 query points per view) and
+  Tex-PIFu's texture branch (its own image filter, RGB at 5,000 jittered surface points), for
+  a GPU.
+- "cpu": 256 x 256 input, one hourglass of width 64, a 128-64-32 MLP, 1,024 query points and
+  512 texture points per view, batch 4, 40 epochs: about 1.1 s of one core per step, so a few
+  hundred views train in about an hour on 1-2 CPU cores.
 """
 
 from __future__ import annotations
@@ -137,12 +139,12 @@ class ReconTrainConfig(_JsonConfig):
             raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
 
 
-CPU_MODEL = ReconModelConfig(image_size=256, stem_channels=32, channels=48, stacks=1, depth=2,
-                             feature_dim=48, mlp_widths=(128, 64, 32), texture_channels=32,
+CPU_MODEL = ReconModelConfig(image_size=256, stem_channels=32, channels=64, stacks=1, depth=2,
+                             feature_dim=64, mlp_widths=(128, 64, 32), texture_channels=32,
                              texture_feature_dim=32, texture_mlp_widths=(64, 32))
 RECON_PRESETS: dict[str, tuple[ReconModelConfig, ReconTrainConfig]] = {
     "paper": (ReconModelConfig(), ReconTrainConfig()),
-    "cpu": (CPU_MODEL, replace(ReconTrainConfig(), epochs=30, batch_size=4, lr=1e-3,
+    "cpu": (CPU_MODEL, replace(ReconTrainConfig(), epochs=40, batch_size=4, lr=1e-3,
                                query_points=1024, surface_points=512)),
 }
 

@@ -27,17 +27,27 @@ def _norm(channels: int) -> nn.GroupNorm:
 
 
 class ResidualBlock(nn.Module):
-    """Pre-activation residual block: (GN, ReLU, conv3x3) twice plus a 1x1 skip when the width
-    changes."""
+    """PIFu's ConvBlock: three pre-activated 3x3 convolutions of widths out/2, out/4 and out/4
+    whose outputs are concatenated, plus a (1x1 when the width changes) skip."""
 
     def __init__(self, c_in: int, c_out: int) -> None:
         super().__init__()
-        self.body = nn.Sequential(_norm(c_in), nn.ReLU(), nn.Conv2d(c_in, c_out, 3, padding=1),
-                                  _norm(c_out), nn.ReLU(), nn.Conv2d(c_out, c_out, 3, padding=1))
-        self.skip = nn.Identity() if c_in == c_out else nn.Conv2d(c_in, c_out, 1)
+        if c_out % 4:
+            raise ValueError(f"block widths must be multiples of 4, not {c_out}")
+        widths = [c_in, c_out // 2, c_out // 4, c_out // 4]
+        self.convs = nn.ModuleList(
+            nn.Sequential(_norm(widths[i]), nn.ReLU(),
+                          nn.Conv2d(widths[i], widths[i + 1], 3, padding=1, bias=False))
+            for i in range(3))
+        self.skip = nn.Identity() if c_in == c_out else nn.Sequential(
+            _norm(c_in), nn.ReLU(), nn.Conv2d(c_in, c_out, 1, bias=False))
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.skip(x) + self.body(x)
+        outputs, hidden = [], x
+        for conv in self.convs:
+            hidden = conv(hidden)
+            outputs.append(hidden)
+        return self.skip(x) + torch.cat(outputs, dim=1)
 
 
 class Hourglass(nn.Module):
