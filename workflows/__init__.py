@@ -1,1 +1,1 @@
-"""Engine-specific recipes that chain the datagen stages."""
+"""The Ray engine, and workflow files (*.toml) naming whole datasets: checker and runner."""

@@ -114,15 +114,19 @@ class RayEngine(Engine):
         queue = list(enumerate(tasks))[::-1]
         running: dict[ray.ObjectRef, tuple[int, float]] = {}
         limit = self.slots()
-        while queue or running:
-            while queue and len(running) < limit:
-                index, task = queue.pop()
-                running[remote.remote(fn_ref, task)] = (index, time.monotonic())
-            ready, _ = ray.wait(list(running), num_returns=1, timeout=POLL_SECONDS)
-            for ref in ready:
-                index, _ = running.pop(ref)
-                yield self._outcome(index, ref)
-            yield from self._expire(running)
+        try:
+            while queue or running:
+                while queue and len(running) < limit:
+                    index, task = queue.pop()
+                    running[remote.remote(fn_ref, task)] = (index, time.monotonic())
+                ready, _ = ray.wait(list(running), num_returns=1, timeout=POLL_SECONDS)
+                for ref in ready:
+                    index, _ = running.pop(ref)
+                    yield self._outcome(index, ref)
+                yield from self._expire(running)
+        finally:  # interrupted or failed: stop what is still running (nothing of it commits)
+            for ref in running:
+                ray.cancel(ref, force=True)
 
     def _outcome(self, index: int, ref: ray.ObjectRef) -> Outcome:
         try:

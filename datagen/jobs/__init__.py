@@ -1,1 +1,1 @@
-"""Staged jobs: work units, atomic shard commits, manifest, failures, inputs, splits."""
+"""Staged jobs: work units, engines, storage, shard commits, manifest, failures, inputs."""

@@ -1,10 +1,11 @@
 """The staged job runner: inputs -> work units -> one atomically committed shard per unit.
 
-A stage is a pure function from one input to rows; this module owns batching, parallelism,
-failure rows, atomic writes and resumption. A unit is keyed by its inputs' content hashes, the
-stage parameters and its output schema versions, so a rerun skips committed units and a changed
+A stage is a pure function from one input to rows; this module owns batching, failure rows,
+atomic writes and resumption, and an engine (`datagen.jobs.engines`: the local pool, or Ray)
+maps the units onto workers. A unit is keyed by its inputs' content hashes, the stage
+parameters and its output schema versions, so a rerun skips committed units and a changed
 parameter or schema version makes new ones. The manifest that records committed units is
-`datagen.jobs.manifest`.
+`datagen.jobs.manifest`; files go through `datagen.jobs.storage` (a folder or a URI).
 """
 
 from __future__ import annotations
