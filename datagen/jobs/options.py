@@ -13,7 +13,7 @@ def add_engine_options(parser: argparse.ArgumentParser) -> None:
     """Add --engine, --address and --workers."""
     parser.add_argument("--engine", choices=ENGINES, default="local",
                         help="local: this machine's processes (--workers); ray: one Ray task "
-                        "per work unit (default: %(default)s)")
+                        "per work unit, a batch of inputs or a shape (default: %(default)s)")
     parser.add_argument("--address", default=None,
                         help="Ray cluster address (with --engine ray; default: start a local "
                         "cluster of this machine's CPUs)")

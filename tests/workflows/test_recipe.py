@@ -5,7 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import trimesh
 
+from datagen.jobs.manifest import committed_shards
 from schemas.conventions import SPLITS, assign_split
 from tests.conftest import run_datagen
 from workflows.recipe import WorkflowError, check_workflow, load_workflow
@@ -82,3 +84,19 @@ def test_datagen_run_reports_a_bad_workflow_on_one_line(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert done.stderr.strip() == f"error: bad.toml: meshes: no directory {missing}"
     assert not (tmp_path / "out").exists()
+
+
+def test_datagen_run_runs_the_stages_and_a_rerun_skips_them(tmp_path: Path) -> None:
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.icosphere(subdivisions=2).export(meshes / "ball.ply")
+    trimesh.creation.box([1.0, 0.6, 0.4]).export(meshes / "brick.ply")
+    path = tmp_path / "tiny.toml"
+    path.write_text('seed = 3\nmeshes = "meshes"\n[render]\nviews = 1\nsize = 32\n'
+                    "query_points = 200\nsurface_points = 100\nshard_size = 1\n")
+    out = tmp_path / "out"
+    first = run_datagen("run", str(path), "--out", str(out), "--quiet")
+    assert "2 units: 2 computed, 0 already committed" in first.stdout
+    assert len(committed_shards(out / "render", "render")) == 2
+    again = run_datagen("run", str(path), "--out", str(out), "--quiet")
+    assert "2 units: 0 computed, 2 already committed" in again.stdout
