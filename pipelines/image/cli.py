@@ -7,6 +7,8 @@ import time
 from functools import partial
 from pathlib import Path
 
+from tqdm import tqdm
+
 from datagen.geometry import PRESETS
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
@@ -44,16 +46,24 @@ def _deform_image(args: argparse.Namespace) -> int:
     else:
         solver = partial(marching_cubes_solver, settings=settings)
     recon_model = load_reconstructor(recon_path)
-    start = time.perf_counter()
-    recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
-                        resolution=args.resolution, tet_quality=args.tet_quality)
-    reconstructed = time.perf_counter() - start
+    # leave=False: the bar clears itself, so an error stays one line.
+    bar = tqdm(total=4 + frames, desc="deform-image", unit="stage", disable=args.quiet,
+               leave=False)
     try:
+        start = time.perf_counter()
+        recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
+                            resolution=args.resolution, tet_quality=args.tet_quality)
+        reconstructed = time.perf_counter() - start
+        bar.set_postfix_str("reconstruct")
+        bar.update()
         result = deform_image(picture, recon, handles, targets, solver,
                               partial(texture, recon_model, picture.image, recon.camera,
-                                      mask=picture.reconstructor_mask), frames)
+                                      mask=picture.reconstructor_mask), frames,
+                              lambda stage: (bar.set_postfix_str(stage), bar.update()))
     except BaselineFailure as exc:
         raise ValueError(str(exc)) from exc
+    finally:
+        bar.close()
     write_png(args.out, result.frames[-1])
     if args.gif is not None:
         write_gif(args.gif, result.frames)
@@ -108,5 +118,6 @@ def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentP
                         "supervise --quality`: use the one the Laplacian network was trained "
                         "on (default: fast)")
     parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_deform_image)
     return parser

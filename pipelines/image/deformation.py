@@ -42,12 +42,15 @@ class DeformedImage:
 
 def deform_image(picture: Picture, recon: Reconstruction, handles: PixelHandles,
                  targets: np.ndarray, weight_solver: Callable[[Reconstruction], WeightSolver],
-                 hidden_colours: HiddenColours, frames: int = 1) -> DeformedImage:
+                 hidden_colours: HiddenColours, frames: int = 1,
+                 done: Callable[[str], None] = lambda stage: None) -> DeformedImage:
     """Deform the object of `picture` so each handle pixel goes to its target (u, v, dz).
 
     `weight_solver` builds the operator for the reconstruction (timed as "laplacian") and
     returns handle indices -> weights on its points (timed as "bbw"). `frames` >= 1: the
     number of frames from the rest pose (t = 0, only when frames > 1) to the target (t = 1).
+    `done` is told each stage as it ends ("laplacian", "bbw", "inpaint", then "frame" per
+    frame), for a progress bar.
     """
     if frames < 1:
         raise ValueError("frames must be at least 1")
@@ -60,12 +63,15 @@ def deform_image(picture: Picture, recon: Reconstruction, handles: PixelHandles,
     clock = time.perf_counter()
     solve = weight_solver(recon)
     seconds["laplacian"] = time.perf_counter() - clock
+    done("laplacian")
     clock = time.perf_counter()
     weights = solve(indices)
     seconds["bbw"] = time.perf_counter() - clock
+    done("bbw")
     clock = time.perf_counter()
     background = inpaint_background(picture.rgb, picture.mask)
     seconds["inpaint"] = time.perf_counter() - clock
+    done("inpaint")
     clock = time.perf_counter()
     vertex_weights = carry_weights(recon.points, weights, rest)
     out = []
@@ -75,5 +81,6 @@ def deform_image(picture: Picture, recon: Reconstruction, handles: PixelHandles,
                                  picture.rgb, picture.mask, rest_fragments, hidden_colours)
         out.append(with_alpha(composite(background, render),
                               render.mask if picture.has_alpha else None))
+        done("frame")
     seconds["render"] += time.perf_counter() - clock
     return DeformedImage(out, indices, weights, {stage: seconds[stage] for stage in STAGES})
