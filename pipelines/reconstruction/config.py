@@ -106,6 +106,10 @@ class ReconTrainConfig(_JsonConfig):
     surface_jitter
         Standard deviation of the Gaussian offset of the texture points, in bounding radii
         (Tex-PIFu defines colour near the surface, not only on it).
+    crop_jitter
+        Training views' crop boxes are scaled by up to this share and shifted by up to this
+        share of their side (PIFu's scale and translation augmentation); validation and
+        inference use the exact crop.
     lambda_texture
         Weight of the texture L1 term; the texture branch sees the shape features detached,
         so the term never changes the shape network (Tex-PIFu's frozen encoder).
@@ -126,6 +130,8 @@ class ReconTrainConfig(_JsonConfig):
     surface_points: int = field(default=5000, metadata=option("texture points per view"))
     surface_jitter: float = field(default=0.01, metadata=option(
         "texture point offset sigma in bounding radii"))
+    crop_jitter: float = field(default=0.05, metadata=option(
+        "random scale and shift of training crops, share of the box side"))
     lambda_texture: float = field(default=1.0, metadata=option("weight of the texture L1"))
     views: str = field(default="orthographic", metadata=option(
         "views to train on", choices=VIEW_FILTERS))
@@ -135,6 +141,8 @@ class ReconTrainConfig(_JsonConfig):
     def __post_init__(self) -> None:
         if min(self.epochs, self.batch_size, self.query_points, self.surface_points) < 1:
             raise ValueError("epochs, batch_size and the point counts must be at least 1")
+        if not 0.0 <= self.crop_jitter < 0.5:
+            raise ValueError("crop_jitter must lie in [0, 0.5)")
         if self.views not in VIEW_FILTERS:
             raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
 

@@ -61,6 +61,18 @@ def crop_box(mask: np.ndarray, margin: float = DEFAULT_MARGIN) -> CropBox:
                    max(side, 1))
 
 
+def jitter_box(box: CropBox, amount: float, rng: np.random.Generator) -> CropBox:
+    """The box scaled by a factor in [1 - amount, 1 + amount] about its centre and shifted by up
+    to `amount` of its side along each axis (a training augmentation: the points follow the box
+    through `crop_camera`, so the labels stay exact)."""
+    scale, shift_x, shift_y = rng.uniform(-amount, amount, 3)
+    side = max(1, int(round(box.side * (1.0 + scale))))
+    centre_x = box.x0 + box.side / 2.0 + shift_x * box.side
+    centre_y = box.y0 + box.side / 2.0 + shift_y * box.side
+    return CropBox(int(np.floor(centre_x - side / 2.0)), int(np.floor(centre_y - side / 2.0)),
+                   side)
+
+
 def crop_image(image: np.ndarray, box: CropBox, size: int) -> np.ndarray:
     """The box cut out of an (H, W) or (H, W, C) image, zero-padded, resized to size x size
     (area averaging when shrinking, bilinear when growing)."""

@@ -34,6 +34,7 @@ from pipelines.reconstruction.crop import (
     crop_box,
     crop_camera,
     crop_image,
+    jitter_box,
     object_mask,
     to_ndc,
 )
@@ -74,14 +75,17 @@ def network_input(premultiplied: np.ndarray, coverage: np.ndarray, box: CropBox,
     return np.ascontiguousarray(crop_image(stacked, box, size).transpose(2, 0, 1))
 
 
-def view_input(row: dict[str, Any], size: int, margin: float) -> tuple[np.ndarray, Camera,
-                                                                       Camera]:
-    """A render row's network input, its camera and the camera of its crop."""
+def view_input(row: dict[str, Any], size: int, margin: float, jitter: float = 0.0,
+               rng: np.random.Generator | None = None) -> tuple[np.ndarray, Camera, Camera]:
+    """A render row's network input, its camera and the camera of its crop; with `jitter`, the
+    crop box is scaled and shifted at random by `rng` (see `jitter_box`)."""
     coverage = decode_png(row["mask_png"]).astype(np.float32) / 255.0
     mask = object_mask(decode_png(row["mask_png"]))
     if not mask.any():
         raise ValueError(f"render view {row['sample_id']} shows no object (empty mask)")
     box = crop_box(mask, margin)
+    if jitter > 0:
+        box = jitter_box(box, jitter, rng or np.random.default_rng())
     camera = camera_from_row(row)
     return (network_input(decode_png(row["image_png"]), coverage, box, size), camera,
             crop_camera(camera, box, size))
@@ -227,17 +231,19 @@ def _draw(count: int, n: int, rng: np.random.Generator) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PointDraws:
-    """How many points a view gets per step and how the texture points are jittered."""
+    """What a view draws each step: how many points, the texture points' jitter (bounding
+    radii) and the crop box's (share of its side; 0: the exact crop of inference)."""
 
     query_points: int
     surface_points: int
     surface_jitter: float
+    crop_jitter: float = 0.0
 
 
 def view_example(view: dict[str, Any], samples: dict[str, Any], size: int, margin: float,
                  draws: PointDraws, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """One view's input and points (see ReconBatch), its points drawn with `rng`."""
-    image, camera, cropped = view_input(view, size, margin)
+    image, camera, cropped = view_input(view, size, margin, draws.crop_jitter, rng)
     query = np.asarray(samples["query_points"], dtype=np.float64)
     occupancy = np.asarray(samples["occupancy"], dtype=np.float32)
     chosen = _draw(len(query), draws.query_points, rng)

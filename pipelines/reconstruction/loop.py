@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -91,14 +91,14 @@ def _streams(shards: Path, model_config: ReconModelConfig,
              config: ReconTrainConfig) -> tuple[ReconStream, ReconStream | None]:
     draws = PointDraws(config.query_points, config.surface_points, config.surface_jitter)
     common = dict(render_dir=shards, size=model_config.image_size,
-                  margin=model_config.crop_margin, draws=draws, batch_size=config.batch_size,
+                  margin=model_config.crop_margin, batch_size=config.batch_size,
                   seed=config.seed, views=config.views)
     train_stream = ReconStream(split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
-                               **common)
+                               draws=replace(draws, crop_jitter=config.crop_jitter), **common)
     if train_stream.index.n_views == 0:
         raise ValueError(f"no {config.views} train views in {shards} (render with "
                          "`--projection orthographic`, or train with --views all)")
-    val_stream = ReconStream(split="val", shuffle=False, **common)
+    val_stream = ReconStream(split="val", shuffle=False, draws=draws, **common)
     return train_stream, val_stream if val_stream.index.n_views else None
 
 

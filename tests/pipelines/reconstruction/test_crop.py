@@ -98,14 +98,16 @@ def _view_and_samples(render_dir):
     return view, samples
 
 
-def test_every_surface_point_of_a_render_lands_on_its_cropped_mask(render_dir) -> None:
+@pytest.mark.parametrize("jitter", [0.0, 0.1])
+def test_every_surface_point_of_a_render_lands_on_its_cropped_mask(render_dir, jitter) -> None:
     view, samples = _view_and_samples(render_dir)
-    image, camera, cropped = view_input(view, 64, TINY_MODEL.crop_margin)
+    image, camera, cropped = view_input(view, 64, TINY_MODEL.crop_margin, jitter,
+                                        np.random.default_rng(7))
     ndc = to_ndc(np.asarray(samples["surface_points"]), cropped, camera.distance)
     pixels = (ndc[:, :2] + 1) * 32 - 0.5
     coverage = map_coordinates(image[3], [pixels[:, 1], pixels[:, 0]], order=0)
     assert (coverage > 0.5).mean() >= 0.97
-    assert np.abs(ndc[:, :2]).max() < 1.0
+    assert np.abs(ndc[:, :2]).max() < 1.0 + jitter
     occupied = np.asarray(samples["query_points"])[np.asarray(samples["occupancy"]) > 0]
     assert np.abs(to_ndc(occupied, cropped, camera.distance)[:, 2]).max() < 1.0
 

@@ -8,6 +8,7 @@ import dataclasses
 
 import pytest
 import torch
+from torch.utils.data import DataLoader
 
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint
 from pipelines.reconstruction.data import PointDraws, ReconStream
@@ -40,8 +41,8 @@ def test_resumed_run_ends_with_the_same_weights_as_an_uninterrupted_one(render_d
     assert (whole / "best.pt").is_file()
 
 
-def test_batches_depend_on_the_seed_and_epoch_only(render_dir) -> None:
-    draws = PointDraws(64, 16, 0.01)
+def test_batches_depend_on_seed_and_epoch_not_on_workers(render_dir) -> None:
+    draws = PointDraws(64, 16, 0.01, crop_jitter=0.1)
     first, second = (ReconStream(render_dir, "train", 64, 0.2, draws, 2, seed=4)
                      for _ in range(2))
     first.set_epoch(1)
@@ -52,6 +53,9 @@ def test_batches_depend_on_the_seed_and_epoch_only(render_dir) -> None:
     assert torch.equal(batches[2].points, resumed[0].points)
     assert torch.equal(batches[2].images, resumed[0].images)
     assert batches[0].images.shape == (2, 4, 64, 64)
+    in_workers = list(DataLoader(first, batch_size=None, num_workers=1))
+    assert all(torch.equal(a.points, b.points) and torch.equal(a.images, b.images)
+               for a, b in zip(batches, in_workers, strict=True))
     assert set(torch.unique(batches[0].occupancy).tolist()) == {0.0, 1.0}
 
 
