@@ -219,6 +219,8 @@ def test_cached_baseline_weights_are_reused(supervision_dir: Path, tmp_path: Pat
     first = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
     n_shapes = len(first.shapes)
     assert calls == {"cached": n_shapes, "network": n_shapes}
+    entries = sorted((tmp_path / "cache" / "cached").glob("*.npz"))
+    assert len(entries) == 2 * n_shapes
     again = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
     assert calls == {"cached": n_shapes, "network": 2 * n_shapes}
     assert [r["weight_l1"] for r in again.records] == [r["weight_l1"] for r in first.records]
@@ -228,7 +230,7 @@ def test_cached_baseline_weights_are_reused(supervision_dir: Path, tmp_path: Pat
     evaluate(supervision_dir, methods, dataclasses.replace(config, seed=1), progress=False,
              cache=cache)
     assert calls["cached"] == 2 * n_shapes
-    next(iter((tmp_path / "cache" / "cached").glob("*.npz"))).write_bytes(b"partial")
+    entries[0].write_bytes(b"partial")
     evaluate(supervision_dir, methods, config, progress=False, cache=cache)
     assert calls["cached"] == 2 * n_shapes + 1
 
