@@ -79,8 +79,8 @@ def view_input(row: dict[str, Any], size: int, margin: float, jitter: float = 0.
                rng: np.random.Generator | None = None) -> tuple[np.ndarray, Camera, Camera]:
     """A render row's network input, its camera and the camera of its crop; with `jitter`, the
     crop box is scaled and shifted at random by `rng` (see `jitter_box`)."""
-    coverage = decode_png(row["mask_png"]).astype(np.float32) / 255.0
-    mask = object_mask(decode_png(row["mask_png"]))
+    coverage_png = decode_png(row["mask_png"])
+    coverage, mask = coverage_png.astype(np.float32) / 255.0, object_mask(coverage_png)
     if not mask.any():
         raise ValueError(f"render view {row['sample_id']} shows no object (empty mask)")
     box = crop_box(mask, margin)

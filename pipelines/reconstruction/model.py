@@ -1,12 +1,12 @@
 """The pixel-aligned implicit function (PIFu) with Tex-PIFu's texture branch, in plain PyTorch.
 
-An image filter (stacked hourglasses, group norm) turns the cropped image (RGB premultiplied by
-the mask, plus the mask) into feature maps at a quarter of its resolution. A query point in the
-crop's normalized frame (`pipelines.reconstruction.crop.to_ndc`) reads the maps at its (x, y)
-with `grid_sample` (bilinear, align_corners=False), appends its depth z, and an MLP maps that to
-an occupancy logit. The texture branch has its own filter; its MLP reads [texture feature,
-shape feature, z] with the shape feature detached, so texture training never moves the shape
-network (Tex-PIFu trains colour with the shape encoder frozen).
+An image filter (stacked hourglasses of PIFu's ConvBlocks, group norm) turns the cropped image
+(RGB premultiplied by the mask, plus the mask) into feature maps at a quarter of its
+resolution. A query point in the crop's normalized frame (`pipelines.reconstruction.crop.to_ndc`)
+reads the maps at its (x, y) with `grid_sample` (bilinear, align_corners=False), appends its
+depth z, and an MLP maps that to an occupancy logit. The texture branch has its own filter; its
+MLP reads [texture feature, shape feature, z] with the shape feature detached, so texture
+training never moves the shape network (Tex-PIFu trains colour with the shape encoder frozen).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def _norm(channels: int) -> nn.GroupNorm:
     return nn.GroupNorm(min(32, channels // 4) or 1, channels)
 
 
-class ResidualBlock(nn.Module):
+class ConvBlock(nn.Module):
     """PIFu's ConvBlock: three pre-activated 3x3 convolutions of widths out/2, out/4 and out/4
     whose outputs are concatenated, plus a (1x1 when the width changes) skip."""
 
@@ -56,11 +56,11 @@ class Hourglass(nn.Module):
 
     def __init__(self, depth: int, channels: int) -> None:
         super().__init__()
-        self.up = ResidualBlock(channels, channels)
-        self.down = ResidualBlock(channels, channels)
-        self.inner = Hourglass(depth - 1, channels) if depth > 1 else ResidualBlock(channels,
+        self.up = ConvBlock(channels, channels)
+        self.down = ConvBlock(channels, channels)
+        self.inner = Hourglass(depth - 1, channels) if depth > 1 else ConvBlock(channels,
                                                                                     channels)
-        self.out = ResidualBlock(channels, channels)
+        self.out = ConvBlock(channels, channels)
 
     def forward(self, x: Tensor) -> Tensor:
         low = self.out(self.inner(self.down(functional.avg_pool2d(x, 2))))
@@ -75,10 +75,10 @@ class HourglassFilter(nn.Module):
     def __init__(self, stem: int, channels: int, stacks: int, depth: int, out: int) -> None:
         super().__init__()
         self.stem = nn.Sequential(nn.Conv2d(IN_CHANNELS, stem, 7, stride=2, padding=3),
-                                  _norm(stem), nn.ReLU(), ResidualBlock(stem, channels),
-                                  nn.AvgPool2d(2), ResidualBlock(channels, channels))
+                                  _norm(stem), nn.ReLU(), ConvBlock(stem, channels),
+                                  nn.AvgPool2d(2), ConvBlock(channels, channels))
         self.hourglasses = nn.ModuleList(Hourglass(depth, channels) for _ in range(stacks))
-        self.heads = nn.ModuleList(nn.Sequential(ResidualBlock(channels, channels),
+        self.heads = nn.ModuleList(nn.Sequential(ConvBlock(channels, channels),
                                                  nn.Conv2d(channels, channels, 1),
                                                  _norm(channels), nn.ReLU())
                                    for _ in range(stacks))

@@ -102,9 +102,10 @@ def image_layers(image: np.ndarray, mask: np.ndarray | None) -> tuple[np.ndarray
     return image[..., :3].astype(np.float32) * coverage[..., None], coverage
 
 
-def _encode(model: ReconModel, image: np.ndarray,
-            mask: np.ndarray | None) -> tuple[ImageFeatures, CropBox, np.ndarray]:
-    """The model's features of the cropped image, the crop and the boolean mask."""
+def encode_image(model: ReconModel, image: np.ndarray,
+                 mask: np.ndarray | None) -> tuple[ImageFeatures, CropBox, np.ndarray]:
+    """The model's features of an image cropped to its mask (see `image_layers`), the crop and
+    the boolean mask."""
     premultiplied, coverage = image_layers(image, mask)
     binary = coverage > 0.5
     box = crop_box(binary, model.config.crop_margin)
@@ -165,7 +166,7 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
     the boolean mask and the crop; ValueError when the field has no surface."""
     if resolution < 8:
         raise ValueError("the grid resolution must be at least 8")
-    features, box, binary = _encode(model, image, mask)
+    features, box, binary = encode_image(model, image, mask)
     field = occupancy_grid(model, features, resolution)
     if not (field.min() < LEVEL < field.max()):
         raise ValueError("the reconstructor's occupancy never crosses 1/2 on the grid: no "
@@ -202,7 +203,7 @@ def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.nda
     """RGB in [0, 1] (n, 3) of the texture branch at world points seen by `camera` in `image`
     (any points: hidden parts too). The crop comes from the image's mask (alpha or `mask`),
     as in `reconstruct`; depth is taken relative to `camera.distance`, as in training."""
-    features, box, _ = _encode(model, image, mask)
+    features, box, _ = encode_image(model, image, mask)
     cropped = crop_camera(camera, box, model.config.image_size)
     ndc = to_ndc(np.asarray(points, dtype=np.float64), cropped, camera.distance)
     return np.clip(_run(model, features, ndc, "colours"), 0.0, 1.0)

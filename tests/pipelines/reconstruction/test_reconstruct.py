@@ -13,7 +13,7 @@ from datagen.render.cameras import project
 from pipelines.cli import main as popout
 from pipelines.reconstruction.data import decode_png
 from pipelines.reconstruction.reconstruct import (
-    _encode,
+    encode_image,
     load_reconstructor,
     occupancy_grid,
     reconstruct,
@@ -79,7 +79,7 @@ def test_a_given_mask_replaces_alpha_and_missing_masks_are_one_line_errors(
 
 
 def test_coarse_to_fine_grid_agrees_with_the_dense_one(model, capsules_rgba) -> None:
-    features, _, _ = _encode(model, capsules_rgba, None)
+    features, _, _ = encode_image(model, capsules_rgba, None)
     fine = occupancy_grid(model, features, 40)
     axis = np.linspace(-1, 1, 40)
     dense_points = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
