@@ -28,7 +28,7 @@ from pipelines.evaluation.methods import (
     ground_truth_method,
     learned_method,
 )
-from pipelines.evaluation.protocol import EvalConfig, evaluate
+from pipelines.evaluation.protocol import EvalConfig, LostShapeError, evaluate
 from pipelines.evaluation.tables import (
     group_methods,
     markdown_table,
@@ -350,7 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (FileNotFoundError, ValueError, BBWConvergenceError) as exc:
+    except (FileNotFoundError, ValueError, BBWConvergenceError, LostShapeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -50,6 +50,10 @@ REFERENCE = "reference"
 _surfaces = functools.lru_cache(maxsize=64)(read_surface)
 
 
+class LostShapeError(RuntimeError):
+    """A shape whose work the engine lost (a worker that died past its retries)."""
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """Protocol settings.
@@ -381,7 +385,7 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     bar = tqdm(total=len(chosen) * (len(methods) + 1), disable=not progress, unit="step")
     for outcome in engine.map(work, list(enumerate(chosen)), bar.update):
         if outcome.error is not None:
-            raise RuntimeError(f"shape {chosen[outcome.index].mesh_id} was lost: "
+            raise LostShapeError(f"shape {chosen[outcome.index].mesh_id} was lost: "
                                f"{outcome.error}; rerun (with --cache, finished baselines "
                                "are kept)")
         if not engine.live_progress:
