@@ -12,8 +12,8 @@ from datagen.geometry.tetwild import PRESETS, TetParams
 from datagen.jobs.engines import ENGINES, Engine
 from datagen.jobs.options import add_engine_options, add_job_options, command_engine
 from datagen.jobs.runner import RunSummary, run_stage
-from datagen.jobs.storage import absolute, local_folder, location
 from datagen.render.cli import add_render_parsers
+from schemas.storage import absolute, local_folder, location
 
 
 def _characters(args: argparse.Namespace, engine: Engine | None = None) -> int:

@@ -1,8 +1,10 @@
 """The contract between `datagen` (writers) and `pipelines` (readers).
 
 `schemas.io` reads, writes and checks versioned shards (one JSON document per kind beside this
-module) and commits files atomically; `schemas.conventions` holds the conventions both sides
-read as data: normalization, label scales, how L is stored, split names and seeded generators.
+module) and commits files atomically; `schemas.storage` is a folder on a local path or a
+`pyarrow.fs` URI, for writers and readers alike; `schemas.conventions` holds the conventions
+both sides read as data: normalization, label scales, how L is stored, split names and seeded
+generators.
 """
 
 from schemas.io import (

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.jobs.engines import Engine, make_engine
-from datagen.jobs.storage import is_uri
+from schemas.storage import is_uri
 from workflows.recipe import Workflow
 
 FOLDERS = {"supervise": "data", "render": "render"}

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.jobs.engines import ENGINES
-from datagen.jobs.storage import Storage, is_uri
+from schemas.storage import Storage, is_uri
 
 SOURCES = ("characters", "creatures")
 STAGES = ("supervise", "render")

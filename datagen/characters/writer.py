@@ -30,8 +30,8 @@ from datagen.characters.model import DEFAULT_TOPOLOGY, draw_phenotype, load_mode
 from datagen.characters.poses import bone_rotations, draw_pose
 from datagen.characters.subject import posed_vertices, resolve_sweep, rest_subject
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
-from datagen.jobs.storage import Storage
 from schemas import table_from_rows
+from schemas.storage import Storage
 
 KIND = "characters"
 METADATA_FILE = "metadata.parquet"

@@ -14,7 +14,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from datagen.jobs.storage import Storage
+from schemas.storage import Storage
 
 if TYPE_CHECKING:
     from datagen.jobs.runner import InputItem, Stage

@@ -11,8 +11,8 @@ import pyarrow.compute as pc
 import schemas
 from datagen.jobs.manifest import committed_names
 from datagen.jobs.runner import read_failures
-from datagen.jobs.storage import Storage
 from schemas.conventions import SPLITS
+from schemas.storage import Storage
 
 STAT_COLUMNS = ("split", "n_points", "n_tets", "L_knn", "W_knn", "inv_mass", "negative_L_fraction")
 

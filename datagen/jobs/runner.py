@@ -5,7 +5,7 @@ atomic writes and resumption, and an engine (`datagen.jobs.engines`: the local p
 maps the units onto workers. A unit is keyed by its inputs' content hashes, the stage
 parameters and its output schema versions, so a rerun skips committed units and a changed
 parameter or schema version makes new ones. The manifest that records committed units is
-`datagen.jobs.manifest`; files go through `datagen.jobs.storage` (a folder or a URI).
+`datagen.jobs.manifest`; files go through `schemas.storage` (a folder or a URI).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ import schemas
 from datagen.geometry.errors import InputError
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
-from datagen.jobs.storage import Storage, is_uri
+from schemas.storage import Storage, is_uri
 
 FAILURES = "failures.parquet"
 UNIT_KEY = b"popout.unit"

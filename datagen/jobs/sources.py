@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 from datagen.characters.contacts import CONTACT_PAIRS
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.runner import InputItem, discover_inputs
-from datagen.jobs.storage import Storage
+from schemas.storage import Storage
 
 METADATA_FILE = "metadata.parquet"
 GAP_COLUMNS = tuple(CONTACT_PAIRS)

@@ -18,7 +18,6 @@ from datagen.jobs.engines import Engine
 from datagen.jobs.options import add_job_options, command_engine
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
-from datagen.jobs.storage import absolute, location
 from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
@@ -26,6 +25,7 @@ from datagen.render.materials import AlbedoRanges
 from datagen.render.samples import SampleRanges
 from datagen.render.stage import OUTPUTS, STAGE, RenderJob, render_stage
 from schemas.options import Option, add_options, option_values
+from schemas.storage import absolute, location
 
 # The flags of `datagen render` by dataclass and field, in the order `--help` lists them. The
 # up axis is one flag for cameras and lights (CameraRanges.up); the split options come from

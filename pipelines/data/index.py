@@ -10,10 +10,12 @@ from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 
+import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 import schemas
 from schemas.conventions import check_split, label_scales
+from schemas.storage import Storage, is_uri
 
 KIND = "supervision"
 INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "pose_family",
@@ -24,7 +26,7 @@ INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology",
 class RowRef:
     """Where one row lives (shard, row group, row within it), and what identifies it."""
 
-    path: Path
+    path: str | Path
     group: int
     row: int
     sample_id: str
@@ -41,7 +43,7 @@ class RowRef:
 class RowGroup:
     """Rows of one split inside one Parquet row group."""
 
-    path: Path
+    path: str | Path
     index: int
     rows: tuple[int, ...]
 
@@ -61,31 +63,42 @@ class ShardIndex:
     @cached_property
     def groups(self) -> tuple[RowGroup, ...]:
         """The split's rows grouped by the Parquet row group holding them, in file order."""
-        grouped: dict[tuple[Path, int], list[int]] = {}
+        grouped: dict[tuple[str | Path, int], list[int]] = {}
         for ref in self.refs:
             grouped.setdefault((ref.path, ref.group), []).append(ref.row)
         return tuple(RowGroup(path, group, tuple(rows)) for (path, group), rows in grouped.items())
 
 
-def find_shards(directory: Path) -> list[Path]:
-    """The Parquet shards of a `DATA/supervision` directory, in name order."""
-    directory = Path(directory)
-    if not directory.is_dir():
+def find_shards(directory: str | Path) -> list[str | Path]:
+    """The Parquet shards of a `DATA/supervision` folder (a local path or a `pyarrow.fs` URI),
+    in name order: Paths for a local folder, URIs for any other."""
+    storage = Storage(directory)
+    if not storage.is_dir():
         raise ValueError(f"shard directory {directory} does not exist")
-    shards = sorted(directory.glob("*.parquet"))
-    if not shards:
+    names = [name for name in storage.names() if name.endswith(".parquet")]
+    if not names:
         raise ValueError(
             f"no supervision shards (*.parquet) in {directory}; run `datagen supervise` first"
         )
-    return shards
+    if is_uri(directory):
+        return [f"{str(directory).rstrip('/')}/{name}" for name in names]
+    return [Path(directory) / name for name in names]
 
 
-def index_shards(directory: Path, split: str) -> ShardIndex:
+def open_shard(path: str | Path) -> pq.ParquetFile:
+    """A shard found by `find_shards`, opened for reading row groups."""
+    if not is_uri(path):
+        return pq.ParquetFile(path)
+    filesystem, inner = pafs.FileSystem.from_uri(str(path))
+    return pq.ParquetFile(filesystem.open_input_file(inner))
+
+
+def index_shards(directory: str | Path, split: str) -> ShardIndex:
     """Check every shard's contract and list the rows of `split`."""
     check_split(split)
     refs, ks, scales = [], set(), None
     for path in find_shards(directory):
-        file = pq.ParquetFile(path)
+        file = open_shard(path)
         schemas.check_version(file.schema_arrow, KIND, where=str(path))
         scales = scales or label_scales(schemas.schema_metadata(file.schema_arrow),
                                         file.schema_arrow.names)

@@ -21,14 +21,13 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import torch
 from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
 from pipelines.data.augment import Augmentation, move, subset
-from pipelines.data.index import RowGroup, index_shards
+from pipelines.data.index import RowGroup, index_shards, open_shard
 from pipelines.data.sample import Sample, full_L_values
 from pipelines.laplacian.pointtransformer import Level
 
@@ -106,7 +105,7 @@ class _RowGroupCache:
             self.cached.move_to_end(group)
             return self.cached[group]
         ref = self.groups[group]
-        table = pq.ParquetFile(ref.path).read_row_group(ref.index, columns=self.columns)
+        table = open_shard(ref.path).read_row_group(ref.index, columns=self.columns)
         self.cached[group] = _RowGroupColumns(table)
         if len(self.cached) > self.capacity:
             self.cached.popitem(last=False)
@@ -257,7 +256,7 @@ class SupervisionStream(IterableDataset):
 
     def __init__(
         self,
-        directory: Path,
+        directory: str | Path,
         split: str,
         batch_size: int,
         seed: int = 0,

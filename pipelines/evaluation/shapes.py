@@ -12,11 +12,10 @@ from dataclasses import dataclass
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from scipy import sparse
 
 import schemas
-from pipelines.data.index import RowRef
+from pipelines.data.index import RowRef, open_shard
 from schemas.conventions import full_laplacian
 
 SURFACE_COLUMNS = ["surface_vertices", "surface_faces", "center", "scale"]
@@ -64,7 +63,7 @@ def _list_array(table: pa.Table, name: str, width: int = 1) -> np.ndarray:
 
 def _read_row(ref: RowRef, columns: list[str]) -> pa.Table:
     """One row of a shard (the row group is read with only `columns`)."""
-    table = pq.ParquetFile(ref.path).read_row_group(ref.group, columns=columns)
+    table = open_shard(ref.path).read_row_group(ref.group, columns=columns)
     return table.slice(ref.row, 1)
 
 

@@ -85,7 +85,9 @@ def view_input(row: dict[str, Any], size: int, margin: float, jitter: float = 0.
         raise ValueError(f"render view {row['sample_id']} shows no object (empty mask)")
     box = crop_box(mask, margin)
     if jitter > 0:
-        box = jitter_box(box, jitter, rng or np.random.default_rng())
+        if rng is None:
+            raise ValueError("a jittered crop needs a random generator")
+        box = jitter_box(box, jitter, rng)
     camera = camera_from_row(row)
     return (network_input(decode_png(row["image_png"]), coverage, box, size), camera,
             crop_camera(camera, box, size))

@@ -29,6 +29,7 @@ from pipelines.training.config import RunOptions, TrainConfig
 from pipelines.training.loop import train
 from pipelines.training.presets import PRESETS, preset
 from schemas.options import add_options, option_values
+from schemas.storage import location
 
 RECON, LAPLACIAN = "recon", "laplacian"
 
@@ -40,8 +41,9 @@ def build_parser(prog: str = "train") -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--shards", type=Path, required=True,
-                        help="DATA/supervision folder written by `datagen supervise`")
+    parser.add_argument("--shards", type=location, required=True,
+                        help="DATA/supervision folder written by `datagen supervise` (a path, "
+                        "or a URI that pyarrow.fs reads, such as s3://bucket/DATA/supervision)")
     parser.add_argument("--out", type=Path, required=True,
                         help="run folder: checkpoints last.pt/best.pt, metrics.csv")
     parser.add_argument("--config", choices=sorted(PRESETS),

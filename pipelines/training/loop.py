@@ -124,8 +124,9 @@ def _loader(stream: SupervisionStream, options: RunOptions, seed: int) -> DataLo
                       generator=torch.Generator().manual_seed(seed))
 
 
-def _streams(shards: Path, model_config: ModelConfig, config: TrainConfig, options: RunOptions,
-             rank: int, world: int) -> tuple[SupervisionStream, SupervisionStream | None]:
+def _streams(shards: str | Path, model_config: ModelConfig, config: TrainConfig,
+             options: RunOptions, rank: int, world: int
+             ) -> tuple[SupervisionStream, SupervisionStream | None]:
     """The shuffled train stream and the ordered validation stream (None if no val rows)."""
     planner = None
     if options.workers > 0 and options.plan_in_workers:
@@ -149,7 +150,7 @@ def _streams(shards: Path, model_config: ModelConfig, config: TrainConfig, optio
 
 
 def train(
-    shards: Path,
+    shards: str | Path,
     out: Path,
     model_config: ModelConfig,
     config: TrainConfig,

@@ -130,3 +130,16 @@ def test_buffer_shuffle_is_a_permutation_and_a_one_slot_buffer_keeps_order():
     assert sorted(buffer_shuffle(items, 8, rng)) == items
     assert buffer_shuffle(items, 8, np.random.default_rng(1)) != items
     assert buffer_shuffle(items, 1, rng) == items
+
+
+def test_a_uri_folder_streams_what_its_path_streams(supervision_dir):
+    uri = supervision_dir.resolve().as_uri()  # file://...: read through pyarrow.fs
+    assert all(isinstance(shard, str) and shard.startswith("file://")
+               for shard in find_shards(uri))
+    by_path = SupervisionStream(supervision_dir, "train", batch_size=2, seed=5)
+    by_uri = SupervisionStream(uri, "train", batch_size=2, seed=5)
+    for mine, theirs in zip(by_uri, by_path, strict=True):
+        assert mine.sample_ids == theirs.sample_ids
+        np.testing.assert_array_equal(mine.L.numpy(), theirs.L.numpy())
+    with pytest.raises(ValueError, match="does not exist"):
+        SupervisionStream(uri + "-missing", "train", batch_size=1)

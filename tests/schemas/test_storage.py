@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 
 from datagen.jobs.manifest import committed_names, read_manifest
 from datagen.jobs.runner import discover_inputs, plan_units, read_failures, run_stage
-from datagen.jobs.storage import Storage
+from schemas.storage import Storage
 from tests.workflows.stages import KIND, text_inputs, text_stage
 
 
