@@ -12,6 +12,7 @@ from PIL import Image, UnidentifiedImageError
 
 from datagen.geometry.tetwild import PRESETS
 from pipelines.reconstruction.evaluate import PER_VIEW_COLUMNS, evaluate_views
+from pipelines.reconstruction.figures import recon_figure
 from pipelines.reconstruction.metrics import METRICS
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
 
@@ -68,10 +69,13 @@ def _reconstruct(args: argparse.Namespace) -> int:
 
 def _recon_eval(args: argparse.Namespace) -> int:
     model = load_reconstructor(_recon_path(args.recon))
-    rows = evaluate_views(args.shards, args.meshes, model, split=args.split, views=args.views,
-                          resolution=args.resolution, max_views=args.max_views, seed=args.seed,
-                          progress=not args.quiet)
+    rows, examples = evaluate_views(args.shards, args.meshes, model, split=args.split,
+                                    views=args.views, resolution=args.resolution,
+                                    max_views=args.max_views, seed=args.seed,
+                                    keep=args.figure_views, progress=not args.quiet)
     args.out.mkdir(parents=True, exist_ok=True)
+    if examples:
+        recon_figure(examples, args.out / "recon_views.png", seed=args.seed)
     with open(args.out / "recon_per_view.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, PER_VIEW_COLUMNS)
         writer.writeheader()
@@ -121,7 +125,8 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
         description="Reconstruct every view of a split of `datagen render` shards from its "
         "image and mask alone and score it against the ground-truth mesh: Chamfer and "
         "point-to-surface distance (meshes' units) and occupancy IoU at the mesh's labelled "
-        "query points. Writes recon_per_view.csv and recon_summary.csv into --out.")
+        "query points. Writes recon_per_view.csv, recon_summary.csv and recon_views.png into "
+        "--out.")
     parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
     parser.add_argument("--meshes", type=Path, required=True,
                         help="the meshes folder `datagen render` read (ground truth)")
@@ -134,6 +139,9 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
                         help="occupancy grid points per axis (default: 128)")
     parser.add_argument("--max-views", type=int, help="score only the first N views")
     parser.add_argument("--seed", type=int, default=0, help="seed of the surface samples")
+    parser.add_argument("--figure-views", type=int, default=4,
+                        help="views drawn in recon_views.png (input, reconstruction from the "
+                        "input's camera and from the side; 0: no figure; default: 4)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_recon_eval)
 

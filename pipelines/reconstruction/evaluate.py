@@ -29,6 +29,7 @@ from pipelines.reconstruction.data import (
     decode_png,
     index_views,
 )
+from pipelines.reconstruction.figures import Example
 from pipelines.reconstruction.metrics import METRICS, reconstruction_metrics
 from pipelines.reconstruction.model import ReconModel
 from pipelines.reconstruction.reconstruct import reconstruct_surface
@@ -62,12 +63,13 @@ def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, 
 
 def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
                    split: str = "test", views: str = "orthographic", resolution: int = 128,
-                   max_views: int | None = None, seed: int = 0,
-                   progress: bool = True) -> list[dict[str, Any]]:
-    """Per-view metrics rows (PER_VIEW_COLUMNS) of the split's views (at most `max_views`);
-    surface samples are drawn from a generator seeded by `seed` and the view's position. A
-    view without a reconstructed surface scores NaN and says why in `error`."""
-    rows = []
+                   max_views: int | None = None, seed: int = 0, keep: int = 0,
+                   progress: bool = True) -> tuple[list[dict[str, Any]], list[Example]]:
+    """Per-view metrics rows (PER_VIEW_COLUMNS) of the split's views (at most `max_views`) and
+    the first `keep` reconstructions (for `recon_figure`); surface samples are drawn from a
+    generator seeded by `seed` and the view's position. A view without a reconstructed surface
+    scores NaN and says why in `error`."""
+    rows, examples = [], []
     chosen = list(_views(render_dir, split, views))[:max_views]
     if not chosen:
         raise ValueError(f"no {views} {split} views in {render_dir}")
@@ -90,9 +92,11 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
         except ValueError as exc:
             rows.append({**row, **dict.fromkeys(METRICS, float("nan")), "error": str(exc)})
             continue
+        if len(examples) < keep:
+            examples.append(Example(image, mesh, framing))
         scores = reconstruction_metrics(
             in_view_frame(mesh, view, framing, box, model.config.image_size), meshes[source],
             np.asarray(samples["query_points"]).reshape(-1, 3), np.asarray(samples["occupancy"]),
             np.random.default_rng([seed, position]))
         rows.append({**row, **scores})
-    return rows
+    return rows, examples

@@ -43,6 +43,7 @@ def test_recon_eval_scores_every_test_view(recon_data, render_dir, trained, tmp_
     scored = [r for r in rows if not r["error"]]
     assert all(0 <= float(r["iou"]) <= 1 and float(r["chamfer"]) > 0 for r in scored)
     assert (out / "recon_summary.csv").is_file()
+    assert (out / "recon_views.png").stat().st_size > 1000
     assert "3 test views" in capsys.readouterr().out
     assert popout(["recon-eval", "--shards", str(render_dir), "--meshes", str(tmp_path),
                    "--recon", str(trained), "--out", str(out), "--quiet"]) == 2
