@@ -12,7 +12,6 @@ from tqdm import tqdm
 from datagen.geometry import PRESETS
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
-from pipelines.image.defaults import DEFAULT_LAPLACIAN, DEFAULT_RECON, require_model
 from pipelines.image.deformation import STAGES, deform_image
 from pipelines.image.image_io import read_picture, write_gif, write_png
 from pipelines.image.pixel_handles import read_pixel_handles, read_pixel_targets
@@ -24,6 +23,7 @@ from pipelines.image.weights import (
 )
 from pipelines.inference.predict import inference_settings, load_model
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
+from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, require_model
 
 # Frames of --gif when --frames is not given.
 DEFAULT_FRAMES = 12

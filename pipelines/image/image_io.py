@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from pipelines.reconstruction.cli import read_image
 from pipelines.reconstruction.crop import object_mask
+from pipelines.reconstruction.images import read_image
 
 # Milliseconds per GIF frame.
 FRAME_MS = 80

@@ -49,5 +49,9 @@ def load_recon_checkpoint(path: Path) -> dict[str, Any]:
 def model_from_state(state: dict[str, Any]) -> ReconModel:
     """The model a checkpoint holds, in eval mode on the CPU."""
     model = ReconModel(ReconModelConfig.from_dict(json.loads(state["model_config"])))
-    model.load_state_dict(state["model"])
+    try:
+        model.load_state_dict(state["model"])
+    except RuntimeError as exc:  # torch lists every mismatched tensor on many lines
+        raise ValueError("the checkpoint's weights do not fit this version's reconstructor ("
+                         f"{str(exc).splitlines()[0]}); retrain it with `train recon`") from exc
     return model.eval()

@@ -8,39 +8,14 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from PIL import Image, UnidentifiedImageError
 
 from datagen.geometry.tetwild import PRESETS
 from pipelines.reconstruction.evaluate import PER_VIEW_COLUMNS, evaluate_views
 from pipelines.reconstruction.figures import recon_figure
+from pipelines.reconstruction.images import read_image
 from pipelines.reconstruction.metrics import METRICS
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
-
-# The checkpoint `--recon` defaults to: the small trained model that ships with the repository.
-DEFAULT_RECON = Path(__file__).resolve().parents[2] / "models" / "reconstructor.pt"
-
-
-def read_image(path: Path, mode: str | None = None) -> np.ndarray:
-    """An image file as uint8: (H, W, 4) when it has transparency, else (H, W, 3); or in the
-    PIL `mode` given ("L" for masks). A missing or unreadable file is a one-line error."""
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"image {path} does not exist")
-    try:
-        with Image.open(path) as image:
-            if mode is None:
-                transparent = image.mode in ("RGBA", "LA", "PA") or "transparency" in image.info
-                mode = "RGBA" if transparent else "RGB"
-            return np.asarray(image.convert(mode))
-    except (UnidentifiedImageError, OSError) as exc:
-        raise ValueError(f"cannot read image {path}: {exc}") from exc
-
-
-def _recon_path(path: Path | None) -> Path:
-    path = path or DEFAULT_RECON
-    if not path.is_file():
-        raise FileNotFoundError(f"no reconstructor checkpoint at {path}: pass --recon CKPT "
-                                "(one that `train recon` wrote)")
-    return path
+from pipelines.shipped_models import DEFAULT_RECON, require_model
 
 
 def _rgba(colors: np.ndarray) -> np.ndarray:
@@ -51,7 +26,7 @@ def _rgba(colors: np.ndarray) -> np.ndarray:
 def _reconstruct(args: argparse.Namespace) -> int:
     image = read_image(args.image)
     mask = read_image(args.mask, "L") if args.mask else None
-    model = load_reconstructor(_recon_path(args.recon))
+    model = load_reconstructor(require_model(args.recon, "reconstructor"))
     result = reconstruct(image, mask, model, resolution=args.resolution,
                          tet_quality=args.tet_quality)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -68,7 +43,7 @@ def _reconstruct(args: argparse.Namespace) -> int:
 
 
 def _recon_eval(args: argparse.Namespace) -> int:
-    model = load_reconstructor(_recon_path(args.recon))
+    model = load_reconstructor(require_model(args.recon, "reconstructor"))
     rows, examples = evaluate_views(args.shards, args.meshes, model, split=args.split,
                                     views=args.views, resolution=args.resolution,
                                     max_views=args.max_views, seed=args.seed,
@@ -110,8 +85,8 @@ def _add_reconstruct(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--mesh-out", type=Path, help="also write the coloured surface (PLY)")
     parser.add_argument("--mask", type=Path, help="object mask image (white = object); "
                         "overrides the alpha channel")
-    parser.add_argument("--recon", type=Path, help=f"reconstructor checkpoint (default: "
-                        f"{DEFAULT_RECON.relative_to(DEFAULT_RECON.parents[1])})")
+    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
+                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
     parser.add_argument("--resolution", type=int, default=128,
                         help="occupancy grid points per axis (default: 128)")
     parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
@@ -130,7 +105,8 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
     parser.add_argument("--meshes", type=Path, required=True,
                         help="the meshes folder `datagen render` read (ground truth)")
-    parser.add_argument("--recon", type=Path, help="reconstructor checkpoint")
+    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
+                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
     parser.add_argument("--out", type=Path, required=True, help="results folder")
     parser.add_argument("--split", default="test", help="split to score (default: test)")
     parser.add_argument("--views", choices=("orthographic", "all"), default="orthographic",

@@ -42,7 +42,6 @@ from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
 from pipelines.image.check import ground_truth_deformation, image_scores  # noqa: E402
-from pipelines.image.defaults import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E402
 from pipelines.image.deformation import STAGES, deform_image  # noqa: E402
 from pipelines.image.image_io import Picture, write_png  # noqa: E402
 from pipelines.image.pixel_handles import (  # noqa: E402
@@ -67,6 +66,7 @@ from pipelines.reconstruction.reconstruct import (  # noqa: E402
     tet_vertices,
     texture,
 )
+from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E402
 from pipelines.training.presets import preset  # noqa: E402
 from tests.fixtures.scenes import (  # noqa: E402
     fresh_laplacian_checkpoint,

@@ -67,7 +67,13 @@ def test_train_recon_command_trains_resumes_and_refuses_a_corrupt_checkpoint(
              "16", "--query-points", "64", "--surface-points", "16", "--batch-size", "3",
              "--epochs", "1", "--no-progress"]
     assert main([*flags, "--max-steps", "1"]) == 0
-    assert load_recon_checkpoint(run / "last.pt")["progress"]["global_step"] == 1
+    state = load_recon_checkpoint(run / "last.pt")
+    assert state["progress"]["global_step"] == 1
+    state["model"].pop(next(iter(state["model"])))  # weights of another model version
+    torch.save(state, tmp_path / "other.pt")
+    with pytest.raises(ValueError, match="do not fit") as caught:
+        load_reconstructor(tmp_path / "other.pt")
+    assert "\n" not in str(caught.value)
     assert main(["recon", "--shards", str(render_dir), "--out", str(run), "--resume",
                  "--no-progress"]) == 0
     assert "1 epochs" in capsys.readouterr().out

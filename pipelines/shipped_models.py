@@ -1,16 +1,15 @@
-"""The shipped checkpoints that image commands use by default, and the error when one is
-missing (saying how to make it)."""
+"""The small trained checkpoints that ship under `models/` and are the defaults of the image
+commands (`popout reconstruct`, `recon-eval`, `deform-image`), and the error when one is
+missing, which says how to make it (models/README.md)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from pipelines.reconstruction.cli import DEFAULT_RECON
-
-# The reconstructor (`train recon`, its default shared with `popout reconstruct`) and the
-# Laplacian network (`train`), see models/README.md.
-DEFAULT_LAPLACIAN = DEFAULT_RECON.parent / "laplacian.pt"
-__all__ = ["DEFAULT_LAPLACIAN", "DEFAULT_RECON", "require_model"]
+MODELS = Path(__file__).resolve().parents[1] / "models"
+# The reconstructor (`train recon`) and the Laplacian network (`train`).
+DEFAULT_RECON = MODELS / "reconstructor.pt"
+DEFAULT_LAPLACIAN = MODELS / "laplacian.pt"
 _HOW = {
     "reconstructor": "train one with `train recon --shards DATA/render --out RUN` "
                      "(models/README.md) and pass --recon RUN/best.pt",
