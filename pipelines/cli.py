@@ -35,7 +35,7 @@ from pipelines.evaluation.tables import (
     write_ablation,
     write_tables,
 )
-from pipelines.image.cli import add_deform_image
+from pipelines.image.cli import add_deform_image, add_image_benchmark
 from pipelines.inference.assemble import RULES
 from pipelines.inference.predict import (
     inference_settings,
@@ -342,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_deform(commands)
     add_reconstruction_parsers(commands)
     _add_solver_options(add_deform_image(commands))
+    _add_solver_options(add_image_benchmark(commands))
     return parser
 
 

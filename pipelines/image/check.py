@@ -10,10 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
-from pipelines.evaluation.baselines.reconstruction import surface_tets
+from datagen.geometry import TetParams
+from pipelines.evaluation.baselines.reconstruction import TETWILD, surface_tets
 from pipelines.evaluation.methods import SolverSettings
 
 GROUND_TRUTH = "ground_truth"
@@ -48,15 +48,28 @@ def image_scores(ours: np.ndarray, our_mask: np.ndarray, truth: np.ndarray,
     return ImageScores(iou, psnr, float(ssim_map[union].mean()))
 
 
+def ground_truth_weights(mesh: trimesh.Trimesh, handle_points: np.ndarray, queries: np.ndarray,
+                         settings: SolverSettings, cache_dir: Path | None = None,
+                         params: TetParams = TETWILD) -> np.ndarray:
+    """Ground-truth weights [m, h] at query positions [m, 3]: BBW on the mesh's fTetWild tet
+    mesh (`params`) with libigl's cotangent L and barycentric masses, each handle at the tet
+    vertex nearest its point in `handle_points` [h, 3] (distinct, see `handle_vertices`),
+    carried to the queries by barycentric interpolation in their containing (or nearest) tet.
+    A failure of fTetWild or of BBW is a BaselineFailure of "ground_truth"."""
+    handle_points = np.asarray(handle_points, dtype=np.float64)
+    tets = surface_tets(np.vstack([handle_points, queries]), np.asarray(mesh.vertices),
+                        np.asarray(mesh.faces), GROUND_TRUTH, settings.eps, cache_dir, params)
+    weights = tets.weights(np.arange(len(handle_points)), settings.tol, settings.max_iter,
+                           settings.workers)
+    return weights[len(handle_points):]
+
+
 def ground_truth_deformation(mesh: trimesh.Trimesh, handle_points: np.ndarray,
                              displacements: np.ndarray, settings: SolverSettings,
                              cache_dir: Path | None = None) -> np.ndarray:
-    """Vertices [n, 3] of the ground-truth mesh deformed by its ground-truth weights: BBW on
-    its fTetWild tet mesh's libigl operators, for handles at the mesh vertices nearest
-    `handle_points` [h, 3] moved by `displacements` [h, 3]."""
+    """Vertices [n, 3] of the ground-truth mesh deformed by its ground-truth weights
+    (`ground_truth_weights` at its vertices) for handles at `handle_points` [h, 3] moved by
+    `displacements` [h, 3]."""
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    tets = surface_tets(vertices, vertices, np.asarray(mesh.faces), GROUND_TRUTH, settings.eps,
-                        cache_dir)
-    handles = cKDTree(vertices).query(handle_points)[1]
-    weights = tets.weights(handles, settings.tol, settings.max_iter, settings.workers)
+    weights = ground_truth_weights(mesh, handle_points, vertices, settings, cache_dir)
     return vertices + weights @ displacements

@@ -1,4 +1,5 @@
-"""`popout deform-image`: the parser and the handler (registered in `pipelines.cli`)."""
+"""`popout deform-image` and `popout image-benchmark`: the parsers and the handlers
+(registered in `pipelines.cli`)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,14 @@ from tqdm import tqdm
 from datagen.geometry import PRESETS
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
+from pipelines.image.benchmark import TRUTH_QUALITY, BenchmarkSettings, run_benchmark
+from pipelines.image.benchmark_report import write_report
 from pipelines.image.deformation import STAGES, deform_image
 from pipelines.image.image_io import read_picture, write_gif, write_png
 from pipelines.image.pixel_handles import read_pixel_handles, read_pixel_targets
 from pipelines.image.weights import (
     LEARNED,
+    MARCHING_CUBES,
     WEIGHT_SOURCES,
     learned_solver,
     marching_cubes_solver,
@@ -120,4 +124,70 @@ def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentP
     parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_deform_image)
+    return parser
+
+
+def _image_benchmark(args: argparse.Namespace) -> int:
+    settings = BenchmarkSettings(
+        handles=args.handles, seed=args.seed, resolution=args.resolution,
+        tet_quality=args.tet_quality, truth_quality=args.truth_quality,
+        solver=SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers))
+    recon_model = load_reconstructor(require_model(args.recon, "reconstructor"))
+    checkpoint = require_model(args.checkpoint, "Laplacian network")
+    model, _ = load_model(checkpoint, args.device)
+    solvers = {
+        LEARNED: partial(learned_solver, model=model, inference=inference_settings(checkpoint),
+                         settings=settings.solver),
+        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings.solver),
+    }
+    weight_rows, image_rows, figures = run_benchmark(
+        args.shards, args.meshes, recon_model, solvers, settings, split=args.split,
+        max_views=args.max_views, keep=args.figure_views, progress=not args.quiet)
+    print(write_report(args.out, weight_rows, image_rows, figures, list(solvers), settings,
+                       args.split), end="")
+    print(f"-> {args.out}")
+    return 0
+
+
+def add_image_benchmark(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register `image-benchmark`; returns its parser for the shared solver options."""
+    parser = commands.add_parser(
+        "image-benchmark", help="the paper's Table 3 and the image check on held-out renders",
+        description="Reconstruct every orthographic view of a split of `datagen render` "
+        "shards from its image and mask alone, put farthest-point handles on the "
+        "reconstructed points and score the learned Laplacian's and the reconstruction's "
+        "marching-cubes mesh's bounded biharmonic weights (Weight L1 x100) against the ground "
+        "truth: the view's mesh tetrahedralized with libigl's operators, carried to the "
+        "points. The image check draws the ground-truth mesh deformed by its ground-truth "
+        "weights (random smooth handle displacements) against deform-image's drawing with "
+        "each method's weights: mask IoU, PSNR, SSIM. Writes table3.csv, table3_per_view.csv, "
+        "image_check.csv, table3.md and figures/ into --out.")
+    parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
+    parser.add_argument("--meshes", type=Path, required=True,
+                        help="the meshes folder `datagen render` read (ground truth)")
+    parser.add_argument("--out", type=Path, required=True, help="results folder")
+    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
+                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
+    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_LAPLACIAN,
+                        help="Laplacian network checkpoint (default "
+                        f"models/{DEFAULT_LAPLACIAN.name})")
+    parser.add_argument("--handles", type=int, default=32,
+                        help="farthest-point handles per view (default 32, the paper's)")
+    parser.add_argument("--max-views", type=int, default=None, help="score only the first N")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="seed of the handles and their displacements (default 0)")
+    parser.add_argument("--split", default="test", help="split to score (default: test)")
+    parser.add_argument("--resolution", type=int, default=128,
+                        help="marching-cubes grid of the reconstruction (default 128)")
+    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
+                        help="fTetWild preset of the reconstructed points, as deform-image "
+                        "(default: fast)")
+    parser.add_argument("--truth-quality", choices=sorted(PRESETS), default=TRUTH_QUALITY,
+                        help="fTetWild preset of the ground-truth meshes (default: "
+                        f"{TRUTH_QUALITY}, the preset of the Laplacian network's labels)")
+    parser.add_argument("--figure-views", type=int, default=2,
+                        help="views drawn as Figure 1 under figures/ (default 2)")
+    parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    parser.set_defaults(func=_image_benchmark)
     return parser

@@ -37,9 +37,10 @@ from pipelines.reconstruction.reconstruct import reconstruct_surface
 PER_VIEW_COLUMNS = ("sample_id", "mesh_id", "view", "chamfer", "p2s", "iou", "radius", "error")
 
 
-def _views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str, Any],
-                                                                      dict[str, Any]]]:
-    """(view row, samples row) of every chosen view, in shard order."""
+def render_views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str, Any],
+                                                                           dict[str, Any]]]:
+    """(view row, samples row) of every chosen view ("orthographic" or "all") of a split, in
+    shard order."""
     index = index_views(render_dir, split, views)
     for group in index.groups:
         rows = pq.ParquetFile(group.path).read_row_group(
@@ -51,14 +52,20 @@ def _views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str,
             yield rows[r], samples.to_pylist()[0]
 
 
+def to_view_frame(points: np.ndarray, view: dict[str, Any], framing: Camera, box: CropBox,
+                  size: int) -> np.ndarray:
+    """Points (n, 3) carried from a reconstruction's framing camera's world frame (crop `box`
+    resized to `size`) to the render's (the mesh's)."""
+    ndc = to_ndc(points, crop_camera(framing, box, size), framing.distance)
+    camera = camera_from_row(view)
+    return from_ndc(ndc, crop_camera(camera, box, size), camera.distance)
+
+
 def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, box: CropBox,
                   size: int) -> trimesh.Trimesh:
-    """A reconstruction carried from its framing camera's world frame (crop `box` resized to
-    `size`) to the render's."""
-    ndc = to_ndc(mesh.vertices, crop_camera(framing, box, size), framing.distance)
-    camera = camera_from_row(view)
-    world = from_ndc(ndc, crop_camera(camera, box, size), camera.distance)
-    return trimesh.Trimesh(world, mesh.faces, process=False)
+    """A reconstruction carried from its framing camera's world frame to the render's."""
+    return trimesh.Trimesh(to_view_frame(mesh.vertices, view, framing, box, size), mesh.faces,
+                           process=False)
 
 
 def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
@@ -70,7 +77,7 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
     generator seeded by `seed` and the view's position. A view without a reconstructed surface
     scores NaN and says why in `error`."""
     rows, examples = [], []
-    chosen = list(_views(render_dir, split, views))[:max_views]
+    chosen = list(render_views(render_dir, split, views))[:max_views]
     if not chosen:
         raise ValueError(f"no {views} {split} views in {render_dir}")
     meshes: dict[str, trimesh.Trimesh] = {}

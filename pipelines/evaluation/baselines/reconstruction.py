@@ -119,12 +119,14 @@ def reconstruct_tets(points: np.ndarray, surface_points: np.ndarray, method: str
 
 
 def surface_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray, method: str,
-                 eps: float = 1e-8, cache_dir: Path | None = None) -> TetReconstruction:
-    """Tetrahedralize a given surface (V, F) and locate `points` in it: the second half of
-    `reconstruct_tets`, for surfaces made elsewhere (an image reconstruction's marching cubes).
-    `method` names the surface in failures."""
+                 eps: float = 1e-8, cache_dir: Path | None = None,
+                 params: TetParams = TETWILD) -> TetReconstruction:
+    """Tetrahedralize a given surface (V, F) with fTetWild `params` and locate `points` in it:
+    the second half of `reconstruct_tets`, for surfaces made elsewhere (an image
+    reconstruction's marching cubes, a ground-truth mesh). `method` names the surface in
+    failures."""
     points = as_points(points)
-    tet_V, tet_T, L, mass = _tetrahedralize(method, V, F, cache_dir)
+    tet_V, tet_T, L, mass = _tetrahedralize(method, V, F, cache_dir, params)
     if not np.all(mass > 0):
         raise BaselineFailure(method, "the tet mesh has non-positive masses")
     tet_ids, bary = tet_interpolation(points, tet_V, tet_T)
@@ -183,13 +185,14 @@ def tet_interpolation(points: np.ndarray, tet_V: np.ndarray,
     return candidates[rows, best], barycentric / barycentric.sum(axis=1, keepdims=True)
 
 
-def _tetrahedralize(method: str, V: np.ndarray, F: np.ndarray, cache_dir: Path | None
-                    ) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix, np.ndarray]:
+def _tetrahedralize(method: str, V: np.ndarray, F: np.ndarray, cache_dir: Path | None,
+                    params: TetParams) -> tuple[np.ndarray, np.ndarray, sp.csr_matrix,
+                                                np.ndarray]:
     """fTetWild tet mesh of a (possibly open) surface and its libigl L and masses, through the
     isolated child process of `datagen.geometry` (cached in `cache_dir` when one is given)."""
     with tempfile.TemporaryDirectory(prefix="baseline-tets-") as scratch:
         try:
-            tet, ops = tet_operators(V, F, TETWILD, Path(cache_dir or scratch),
+            tet, ops = tet_operators(V, F, params, Path(cache_dir or scratch),
                                      timeout=TETWILD_TIMEOUT)
         except InputError as err:
             raise BaselineFailure(method, err.message) from err

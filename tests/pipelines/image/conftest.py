@@ -1,6 +1,6 @@
 """The scene of the image deformation tests: the capsule cross as its own reconstruction
-(`tests.fixtures.scenes`), its fast-preset tet vertices as the points, and a freshly
-initialised Laplacian network."""
+(`tests.fixtures.scenes`), its fast-preset tet vertices as the points, and freshly
+initialised Laplacian and reconstructor networks."""
 
 from __future__ import annotations
 
@@ -9,12 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from datagen.geometry import PRESETS, tetrahedralize
 from datagen.render.cameras import project
 from pipelines.image.image_io import Picture
 from pipelines.image.render import HiddenColours, point_colours
 from pipelines.laplacian.network import ModelConfig
+from pipelines.reconstruction.checkpoints import save_recon_checkpoint
+from pipelines.reconstruction.config import ReconModelConfig
+from pipelines.reconstruction.model import ReconModel
 from pipelines.reconstruction.reconstruct import Reconstruction
 from tests.fixtures.meshes import capsule_union
 from tests.fixtures.scenes import (
@@ -26,6 +30,9 @@ from tests.fixtures.scenes import (
 
 SIZE = 96
 TINY = ModelConfig(channels=(16, 16), blocks=(1, 1), share=4, head_widths=(16, 16))
+TINY_RECON = ReconModelConfig(image_size=32, stem_channels=8, channels=8, stacks=1, depth=1,
+                              feature_dim=8, mlp_widths=(16,), texture_channels=8,
+                              texture_feature_dim=8, texture_mlp_widths=(16,))
 # The camera's axis: the capsule cross lies in the y-z plane, so all four arms show.
 AXIS = np.array([1.0, 0.0, 0.0])
 
@@ -75,3 +82,13 @@ def laplacian_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A freshly initialised (untrained) tiny Laplacian network."""
     return fresh_laplacian_checkpoint(tmp_path_factory.mktemp("laplacian") / "fresh.pt", TINY,
                                       seed=0)
+
+
+@pytest.fixture(scope="session")
+def recon_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A freshly initialised tiny reconstructor, saved as `train recon` would."""
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("recon") / "fresh.pt"
+    save_recon_checkpoint(path, {"model_config": TINY_RECON.to_json(),
+                                 "model": ReconModel(TINY_RECON).state_dict()})
+    return path

@@ -9,32 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from PIL import Image
 from scipy import ndimage
 
 import pipelines.image.cli as image_cli
 from pipelines.cli import main as popout
 from pipelines.image.raster import rasterize
-from pipelines.reconstruction.checkpoints import save_recon_checkpoint
-from pipelines.reconstruction.config import ReconModelConfig
-from pipelines.reconstruction.model import ReconModel
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct
 from tests.pipelines.image.conftest import Scene
-
-TINY_RECON = ReconModelConfig(image_size=32, stem_channels=8, channels=8, stacks=1, depth=1,
-                              feature_dim=8, mlp_widths=(16,), texture_channels=8,
-                              texture_feature_dim=8, texture_mlp_widths=(16,))
-
-
-@pytest.fixture(scope="module")
-def recon_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A freshly initialised tiny reconstructor, saved as `train recon` would."""
-    torch.manual_seed(0)
-    path = tmp_path_factory.mktemp("recon") / "fresh.pt"
-    save_recon_checkpoint(path, {"model_config": TINY_RECON.to_json(),
-                                 "model": ReconModel(TINY_RECON).state_dict()})
-    return path
 
 
 @pytest.fixture()
