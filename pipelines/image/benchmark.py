@@ -150,7 +150,7 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
                                     settings.solver, cache_dir,
                                     PRESETS[settings.truth_quality])
     except FAILURES as exc:
-        error = f"{GROUND_TRUTH}: {exc}"
+        error = f"{GROUND_TRUTH}: {_message(exc)}"
         return ViewScores([_row(name, len(points), error=error) for name in solvers],
                           [_image_row(name, error=error) for name in solvers],
                           ViewFigure(picture.rgb, handle_pixels, target_pixels,
@@ -166,8 +166,8 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
         try:
             weights = solver(recon)(handles)
         except FAILURES as exc:
-            weight_rows.append(_row(name, len(points), error=str(exc)))
-            image_rows.append(_image_row(name, error=str(exc)))
+            weight_rows.append(_row(name, len(points), error=_message(exc)))
+            image_rows.append(_image_row(name, error=_message(exc)))
             deformed[name] = None
             continue
         weight_rows.append(_row(name, len(points), weight_l1(truth_weights, weights)))
@@ -180,6 +180,11 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
         image_rows.append(_image_row(name, scores.mask_iou, scores.psnr, scores.ssim))
     return ViewScores(weight_rows, image_rows,
                       ViewFigure(picture.rgb, handle_pixels, target_pixels, deformed, true_rgb))
+
+
+def _message(exc: Exception) -> str:
+    """The first line of an error, for a CSV cell."""
+    return (str(exc).splitlines() or [type(exc).__name__])[0]
 
 
 def _row(method: str, points: int, l1: float = float("nan"), error: str = "") -> dict[str, Any]:
@@ -219,7 +224,7 @@ def run_benchmark(render_dir: Path, meshes_dir: Path, recon_model: ReconModel,
                 recon = reconstruct(image, None, recon_model, resolution=settings.resolution,
                                     tet_quality=settings.tet_quality)
             except ValueError as exc:
-                error = f"reconstruction: {exc}"
+                error = f"reconstruction: {_message(exc)}"
                 weight_rows += [{**key, **_row(name, 0, error=error)} for name in solvers]
                 image_rows += [{**key, **_image_row(name, error=error)} for name in solvers]
                 continue

@@ -14,8 +14,9 @@ import torch
 
 from datagen.geometry import PRESETS
 from pipelines.cli import main as popout
+from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
-from pipelines.image.benchmark import BenchmarkSettings, TruthScene, score_view
+from pipelines.image.benchmark import BenchmarkSettings, TruthScene, score_view, summary_rows
 from pipelines.image.check import ground_truth_weights
 from pipelines.image.weights import marching_cubes_solver
 from pipelines.reconstruction.reconstruct import Reconstruction
@@ -52,7 +53,7 @@ def renders(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def test_the_ground_truth_scores_zero_against_itself(scene: Scene, tmp_path: Path) -> None:
     """A perfect reconstruction in the mesh's own frame: the carried ground-truth weights as a
     method score Weight L1 0 and draw (almost) the truth's image; marching cubes of the same
-    surface comes close."""
+    surface comes close; a method that fails is a counted failure row."""
     mesh = scene.recon.mesh
     truth = TruthScene(mesh, scene.recon.camera, lambda points: points, scene.hidden_colours())
 
@@ -61,9 +62,13 @@ def test_the_ground_truth_scores_zero_against_itself(scene: Scene, tmp_path: Pat
                                                     SETTINGS.solver, tmp_path,
                                                     PRESETS[SETTINGS.truth_quality])
 
+    def broken(recon: Reconstruction):
+        raise BaselineFailure("broken", "no weights")
+
     solvers = {"ground_truth": itself,
                "marching_cubes": lambda recon: marching_cubes_solver(recon, SETTINGS.solver,
-                                                                     tmp_path)}
+                                                                     tmp_path),
+               "broken": broken}
     scores = score_view(scene.picture, scene.recon, truth, solvers, scene.hidden_colours(),
                         SETTINGS, tmp_path)
     l1 = {row["method"]: row["weight_l1"] for row in scores.weight_rows}
@@ -74,8 +79,12 @@ def test_the_ground_truth_scores_zero_against_itself(scene: Scene, tmp_path: Pat
     # parameters) L1 1.44, IoU 0.998, PSNR 30.2 dB.
     assert image["ground_truth"]["mask_iou"] > 0.99 and image["ground_truth"]["psnr"] > 29
     assert 0 < l1["marching_cubes"] < 3 and image["marching_cubes"]["mask_iou"] > 0.98
-    assert not any(row["error"] for row in scores.weight_rows + scores.image_rows)
-    assert scores.figure.truth is not None and set(scores.figure.deformed) == set(solvers)
+    assert [row["method"] for row in scores.weight_rows if row["error"]] == ["broken"]
+    assert image["broken"]["error"] == "broken: no weights"
+    table = {row["method"]: row for row in summary_rows(scores.weight_rows, list(solvers))}
+    assert table["broken"]["failures"] == 1 and table["broken"]["views"] == 0
+    assert table["ground_truth"]["failures"] == 0 and table["ground_truth"]["views"] == 1
+    assert scores.figure.truth is not None and scores.figure.deformed["broken"] is None
     assert np.abs(scores.figure.targets - scores.figure.handles).max() > 1.0
 
 
