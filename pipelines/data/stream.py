@@ -14,7 +14,7 @@ Point clouds of different sizes are concatenated; `offsets` marks where each one
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -214,6 +214,19 @@ def collate(
     )
 
 
+def stream_order(groups: Sequence[Any], shuffle: bool,
+                 rng: np.random.Generator) -> list[tuple[int, int]]:
+    """(group, row) references of `groups` (anything with `.rows`) in streaming order: the
+    groups, and the rows within each, permuted by `rng` when shuffling, else in file order.
+    Reading a whole row group before the next keeps Parquet reads sequential."""
+    order = rng.permutation(len(groups)) if shuffle else np.arange(len(groups))
+    sequence = []
+    for g in order:
+        rows = rng.permutation(groups[g].rows) if shuffle else groups[g].rows
+        sequence += [(int(g), int(r)) for r in rows]
+    return sequence
+
+
 def buffer_shuffle(items: list[Any], size: int, rng: np.random.Generator) -> list[Any]:
     """The order a streaming shuffle buffer of `size` slots emits `items` in."""
     buffer, out = [], []
@@ -296,13 +309,8 @@ class SupervisionStream(IterableDataset):
 
     def _share(self, epoch: int) -> list[tuple[int, int]]:
         """This rank's (row group, row) references for an epoch, in streaming order."""
-        rng = np.random.default_rng([_ORDER, self.seed, epoch])
-        groups = self.index.groups
-        order = rng.permutation(len(groups)) if self.shuffle else np.arange(len(groups))
-        sequence = []
-        for g in order:
-            rows = rng.permutation(groups[g].rows) if self.shuffle else groups[g].rows
-            sequence += [(int(g), int(r)) for r in rows]
+        sequence = stream_order(self.index.groups, self.shuffle,
+                                np.random.default_rng([_ORDER, self.seed, epoch]))
         if self.equal_shares:
             share = len(sequence) // self.world_size
             start, stop = self.rank * share, (self.rank + 1) * share

@@ -28,7 +28,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
 from datagen.render.cameras import Camera
-from pipelines.data.stream import buffer_shuffle
+from pipelines.data.stream import buffer_shuffle, stream_order
 from pipelines.reconstruction.crop import (
     CropBox,
     crop_box,
@@ -298,13 +298,8 @@ class ReconStream(IterableDataset):
 
     def epoch_batches(self, epoch: int) -> list[list[tuple[int, int]]]:
         """The epoch's batches of (view group, row) references."""
-        rng = np.random.default_rng([_ORDER, self.seed, epoch])
-        groups = self.index.groups
-        order = rng.permutation(len(groups)) if self.shuffle else np.arange(len(groups))
-        sequence = []
-        for g in order:
-            rows = rng.permutation(groups[g].rows) if self.shuffle else groups[g].rows
-            sequence += [(int(g), int(r)) for r in rows]
+        sequence = stream_order(self.index.groups, self.shuffle,
+                                np.random.default_rng([_ORDER, self.seed, epoch]))
         if self.shuffle:
             sequence = buffer_shuffle(sequence, self.shuffle_buffer,
                                       np.random.default_rng([_BUFFER, self.seed, epoch]))

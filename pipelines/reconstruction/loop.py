@@ -31,7 +31,13 @@ from pipelines.reconstruction.config import ReconModelConfig, ReconTrainConfig
 from pipelines.reconstruction.data import PointDraws, ReconBatch, ReconStream
 from pipelines.reconstruction.model import ReconModel
 from pipelines.training.config import RunOptions
-from pipelines.training.control import deterministic, rng_state, set_rng_state, stop_on_signals
+from pipelines.training.control import (
+    close_epoch,
+    deterministic,
+    rng_state,
+    set_rng_state,
+    stop_on_signals,
+)
 from pipelines.training.logging import MetricsLog
 
 RECON_LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_occupancy", "loss_texture", "iou",
@@ -213,13 +219,6 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
                            "phase": "val", **summary.val,
                            "elapsed_s": time.perf_counter() - started})
             score = summary.val.get("loss", summary.train.get("loss", math.inf))
-            progress.epoch += 1
-            progress.step_in_epoch = 0
-            improved = score < progress.best_val
-            if improved:
-                progress.best_val = score
-            save(last)
-            if improved:
-                save(best)
+            close_epoch(progress, score, save, last, best)
     log.close()
     return summary

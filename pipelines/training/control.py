@@ -1,11 +1,12 @@
-"""Run control shared by the training loops: RNG state capture, deterministic kernels, and
-stopping cleanly on SIGINT/SIGTERM."""
+"""Run control shared by the training loops: RNG state capture, deterministic kernels,
+stopping cleanly on SIGINT/SIGTERM, and the end of an epoch (last.pt, best.pt)."""
 
 from __future__ import annotations
 
 import contextlib
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -56,3 +57,17 @@ def stop_on_signals() -> Iterator[dict[str, bool]]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def close_epoch(progress: Any, score: float, save: Callable[[Path], None], last: Path,
+                best: Path) -> None:
+    """Move `progress` (with epoch, step_in_epoch and best_val) past a finished epoch, save
+    `last`, and save `best` too when `score` beats the best so far."""
+    progress.epoch += 1
+    progress.step_in_epoch = 0
+    improved = score < progress.best_val
+    if improved:
+        progress.best_val = score
+    save(last)
+    if improved:
+        save(best)

@@ -32,10 +32,13 @@ from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
 from pipelines.training import distributed
 from pipelines.training.config import RunOptions, TrainConfig, build_optimizer, build_schedule
-from pipelines.training.control import deterministic as _deterministic
-from pipelines.training.control import rng_state as _rng_state
-from pipelines.training.control import set_rng_state as _set_rng_state
-from pipelines.training.control import stop_on_signals as _stop_on_signals
+from pipelines.training.control import (
+    close_epoch,
+    deterministic,
+    rng_state,
+    set_rng_state,
+    stop_on_signals,
+)
 from pipelines.training.logging import MetricsLog
 
 
@@ -188,7 +191,7 @@ def train(
         optimizer.load_state_dict(checkpoint["optimizer"])
         schedule.load_state_dict(checkpoint["schedule"])
         progress = Progress(**checkpoint["progress"])
-        _set_rng_state(checkpoint["rng"][rank])
+        set_rng_state(checkpoint["rng"][rank])
     network = distributed.wrap(model, world, device)
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
@@ -204,11 +207,11 @@ def train(
         return means
 
     def save(path: Path) -> None:
-        states = distributed.gather(_rng_state(), world)
+        states = distributed.gather(rng_state(), world)
         if rank == 0:
             _save_checkpoint(path, model, optimizer, schedule, progress, config, states)
 
-    with _stop_on_signals() as flag, _deterministic(options.deterministic):
+    with stop_on_signals() as flag, deterministic(options.deterministic):
         while progress.epoch < config.epochs:
             train_stream.set_epoch(progress.epoch, progress.step_in_epoch)
             bar = tqdm(total=steps_per_epoch, initial=progress.step_in_epoch,
@@ -250,14 +253,7 @@ def train(
                            "phase": "val", **summary.val,
                            "elapsed_s": time.perf_counter() - started})
             score = summary.val.get("loss", summary.train.get("loss", math.inf))
-            progress.epoch += 1
-            progress.step_in_epoch = 0
-            improved = score < progress.best_val
-            if improved:
-                progress.best_val = score
-            save(last)
-            if improved:
-                save(best)
+            close_epoch(progress, score, save, last, best)
     log.close()
     distributed.leave(world)
     return summary
