@@ -69,17 +69,16 @@ class ShardIndex:
         return tuple(RowGroup(path, group, tuple(rows)) for (path, group), rows in grouped.items())
 
 
-def find_shards(directory: str | Path) -> list[str | Path]:
-    """The Parquet shards of a `DATA/supervision` folder (a local path or a `pyarrow.fs` URI),
-    in name order: Paths for a local folder, URIs for any other."""
+def find_shards(directory: str | Path, kind: str = KIND,
+                stage: str = "datagen supervise") -> list[str | Path]:
+    """The Parquet shards of a `DATA/<kind>` folder (a local path or a `pyarrow.fs` URI) that
+    `stage` writes, in name order: Paths for a local folder, URIs for any other."""
     storage = Storage(directory)
     if not storage.is_dir():
-        raise ValueError(f"shard directory {directory} does not exist")
+        raise ValueError(f"shard directory {directory} does not exist; run `{stage}` first")
     names = [name for name in storage.names() if name.endswith(".parquet")]
     if not names:
-        raise ValueError(
-            f"no supervision shards (*.parquet) in {directory}; run `datagen supervise` first"
-        )
+        raise ValueError(f"no {kind} shards (*.parquet) in {directory}; run `{stage}` first")
     if is_uri(directory):
         return [f"{str(directory).rstrip('/')}/{name}" for name in names]
     return [Path(directory) / name for name in names]

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pyarrow.parquet as pq
 
+from pipelines.data.index import open_shard
 from pipelines.image.image_io import write_png
 from pipelines.reconstruction.data import decode_png, index_views
 
@@ -44,7 +44,7 @@ def view_picture(render_dir: Path, split: str = "test") -> tuple[str, np.ndarray
         raise ValueError(f"no orthographic {split} views in {render_dir}; render with "
                          "--projection orthographic (or mixed) and a non-empty split")
     group = index.groups[0]
-    row = pq.ParquetFile(group.path).read_row_group(
+    row = open_shard(group.path).read_row_group(
         group.index, columns=["sample_id", "image_png", "mask_png"]).to_pylist()[group.rows[0]]
     rgb = decode_png(row["image_png"])[..., :3]
     mask = decode_png(row["mask_png"])

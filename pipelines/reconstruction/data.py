@@ -20,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 import torch
 from PIL import Image
 from torch import Tensor
@@ -28,6 +27,7 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
 from datagen.render.cameras import Camera
+from pipelines.data.index import find_shards, open_shard
 from pipelines.data.stream import buffer_shuffle, stream_order
 from pipelines.reconstruction.crop import (
     CropBox,
@@ -93,21 +93,11 @@ def view_input(row: dict[str, Any], size: int, margin: float, jitter: float = 0.
             crop_camera(camera, box, size))
 
 
-def find_shards(directory: Path, kind: str) -> list[Path]:
-    """The Parquet shards of a `DATA/<kind>` folder, in name order."""
-    directory = Path(directory)
-    shards = sorted(directory.glob("*.parquet")) if directory.is_dir() else []
-    if not shards:
-        raise ValueError(f"no {kind} shards (*.parquet) in {directory}; run `datagen render` "
-                         "first")
-    return shards
-
-
 @dataclass(frozen=True)
 class ViewGroup:
     """The chosen views inside one Parquet row group of a render shard."""
 
-    path: Path
+    path: str | Path
     index: int
     rows: tuple[int, ...]
 
@@ -117,7 +107,7 @@ class ReconIndex:
     """The views of one split and where each mesh's samples row lives."""
 
     groups: tuple[ViewGroup, ...]
-    samples: dict[str, tuple[Path, int, int]]
+    samples: dict[str, tuple[str | Path, int, int]]
 
     @property
     def n_views(self) -> int:
@@ -130,18 +120,18 @@ def index_views(render_dir: Path, split: str, views: str = "orthographic",
     unless `views` is "all") whose mesh has a samples row; samples default to the sibling
     `recon_samples` folder."""
     check_split(split)
-    render_shards = find_shards(render_dir, RENDER)
+    render_shards = find_shards(render_dir, RENDER, "datagen render")
     samples_dir = samples_dir or Path(render_dir).parent / SAMPLES
-    samples: dict[str, tuple[Path, int, int]] = {}
-    for path in find_shards(samples_dir, SAMPLES):
-        file = pq.ParquetFile(path)
+    samples: dict[str, tuple[str | Path, int, int]] = {}
+    for path in find_shards(samples_dir, SAMPLES, "datagen render"):
+        file = open_shard(path)
         schemas.check_version(file.schema_arrow, SAMPLES, where=str(path))
         for group in range(file.num_row_groups):
             shas = file.read_row_group(group, columns=["source_sha256"]).column(0).to_pylist()
             samples.update({sha: (path, group, row) for row, sha in enumerate(shas)})
     groups = []
     for path in render_shards:
-        file = pq.ParquetFile(path)
+        file = open_shard(path)
         schemas.check_version(file.schema_arrow, RENDER, where=str(path))
         for group in range(file.num_row_groups):
             table = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
@@ -220,7 +210,7 @@ class _LRU:
             self.items.move_to_end(key)
             return self.items[key]
         path, group = key
-        self.items[key] = _Rows(pq.ParquetFile(path).read_row_group(group, columns=columns))
+        self.items[key] = _Rows(open_shard(path).read_row_group(group, columns=columns))
         if len(self.items) > self.capacity:
             self.items.popitem(last=False)
         return self.items[key]

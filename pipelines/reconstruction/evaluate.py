@@ -15,12 +15,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 import trimesh
 from tqdm import tqdm
 
 from datagen.geometry.meshes import load_mesh
 from datagen.render.cameras import Camera
+from pipelines.data.index import open_shard
 from pipelines.reconstruction.crop import CropBox, crop_camera, from_ndc, to_ndc
 from pipelines.reconstruction.data import (
     SAMPLE_COLUMNS,
@@ -43,11 +43,11 @@ def render_views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dic
     shard order."""
     index = index_views(render_dir, split, views)
     for group in index.groups:
-        rows = pq.ParquetFile(group.path).read_row_group(
+        rows = open_shard(group.path).read_row_group(
             group.index, columns=[*VIEW_COLUMNS, "mesh_id", "source", "view"]).to_pylist()
         for r in group.rows:
             path, sample_group, sample_row = index.samples[rows[r]["source_sha256"]]
-            samples = pq.ParquetFile(path).read_row_group(
+            samples = open_shard(path).read_row_group(
                 sample_group, columns=SAMPLE_COLUMNS).slice(sample_row, 1)
             yield rows[r], samples.to_pylist()[0]
 
