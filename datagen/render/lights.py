@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.render.cameras import UP_AXES, Camera, orbit_direction, project
+from datagen.geometry.cameras import Camera, project
+from datagen.render.cameras import UP_AXES, orbit_direction
 
 LIGHT_KINDS = ("directional", "point", "area")
 ENVIRONMENT_CHOICES = ("ambient", "sh", "mixed")

@@ -19,6 +19,7 @@ import numpy as np
 import trimesh
 from PIL import Image
 
+from datagen.geometry.cameras import Camera
 from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import is_watertight, load_mesh
 from datagen.jobs.runner import InputItem, Stage
@@ -30,7 +31,7 @@ from datagen.render.backends.base import (
     RenderSettings,
     make_backend,
 )
-from datagen.render.cameras import Camera, CameraRanges, sample_cameras
+from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import Environment, Light, LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, SurfaceMaterial, mesh_material
 from datagen.render.samples import ReconSamples, SampleRanges, recon_samples

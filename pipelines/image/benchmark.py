@@ -30,7 +30,7 @@ import trimesh
 from tqdm import tqdm
 
 from datagen.geometry import PRESETS, load_mesh
-from datagen.render.cameras import Camera, project
+from datagen.geometry.cameras import Camera, project
 from pipelines.deform.bbw import BBWConvergenceError
 from pipelines.deform.blend import random_smooth_displacements
 from pipelines.deform.handles import farthest_point_handles

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datagen.render.cameras import Camera, unproject
+from datagen.geometry.cameras import Camera, unproject
 from pipelines.deform.handle_files import HandleFileError, numbered_lines, parse_floats
 from pipelines.evaluation.baselines.reconstruction import handle_vertices
 from pipelines.image.raster import Fragments

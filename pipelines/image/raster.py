@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from datagen.render.cameras import Camera, project
+from datagen.geometry.cameras import Camera, project
 
 # Candidate (triangle, pixel) pairs processed at once: about 160 bytes each at the peak.
 _CHUNK = 500_000

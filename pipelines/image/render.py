@@ -17,7 +17,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
-from datagen.render.cameras import Camera, project
+from datagen.geometry.cameras import Camera, project
 from pipelines.image.raster import Fragments, rasterize
 
 # RGB in [0, 1] of world points [n, 3] in the rest pose: the reconstructor's texture branch.

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from datagen.render.cameras import ORTHOGRAPHIC_DISTANCE, Camera, look_at, to_camera, unproject
+from datagen.geometry.cameras import ORTHOGRAPHIC_DISTANCE, Camera, look_at, to_camera, unproject
 
 # Share of the mask's longer side added around it, split evenly between the two sides.
 DEFAULT_MARGIN = 0.2

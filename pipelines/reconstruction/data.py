@@ -26,7 +26,7 @@ from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
-from datagen.render.cameras import Camera
+from datagen.geometry.cameras import Camera
 from pipelines.data.index import find_shards, open_shard
 from pipelines.data.stream import buffer_shuffle, stream_order
 from pipelines.reconstruction.crop import (

@@ -18,8 +18,8 @@ import numpy as np
 import trimesh
 from tqdm import tqdm
 
+from datagen.geometry.cameras import Camera
 from datagen.geometry.meshes import load_mesh
-from datagen.render.cameras import Camera
 from pipelines.data.index import open_shard
 from pipelines.reconstruction.crop import CropBox, crop_camera, from_ndc, to_ndc
 from pipelines.reconstruction.data import (

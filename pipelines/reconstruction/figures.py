@@ -13,7 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402  (the backend must be chosen befor
 import numpy as np  # noqa: E402
 import trimesh  # noqa: E402
 
-from datagen.render.cameras import Camera, look_at, project  # noqa: E402
+from datagen.geometry.cameras import Camera, look_at, project  # noqa: E402
 
 
 @dataclass(frozen=True)

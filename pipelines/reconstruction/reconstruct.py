@@ -20,9 +20,9 @@ import trimesh
 from scipy import ndimage
 from skimage.measure import marching_cubes
 
+from datagen.geometry.cameras import Camera
 from datagen.geometry.errors import InputError
 from datagen.geometry.tetwild import PRESETS, tetrahedralize
-from datagen.render.cameras import Camera
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, model_from_state
 from pipelines.reconstruction.crop import (
     CropBox,
@@ -58,7 +58,7 @@ class Reconstruction:
     colors
         (n, 3) RGB in [0, 1] from the texture branch at `points`.
     camera
-        Maps world points to the input image's pixels (`datagen.render.cameras.project`).
+        Maps world points to the input image's pixels (`datagen.geometry.cameras.project`).
     mask
         (H, W) bool, the object's mask in the input image.
     box

@@ -36,7 +36,7 @@ os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
 from datagen.characters.writer import write_characters  # noqa: E402
 from datagen.geometry import load_mesh  # noqa: E402
-from datagen.render.cameras import Camera  # noqa: E402
+from datagen.geometry.cameras import Camera  # noqa: E402
 from datagen.render.materials import AlbedoRanges, mesh_material  # noqa: E402
 from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402

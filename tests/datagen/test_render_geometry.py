@@ -8,19 +8,18 @@ import pytest
 import trimesh
 from scipy.ndimage import map_coordinates
 
-from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend, smooth_normals
-from datagen.render.cameras import (
+from datagen.geometry.cameras import (
     Camera,
-    CameraRanges,
     look_at,
     orthographic_K,
     perspective_K,
     project,
-    sample_cameras,
     to_camera,
     unproject,
     view_directions,
 )
+from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend, smooth_normals
+from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import SH_CONSTANTS, Environment, LightRanges, sample_lights
 from datagen.render.materials import SurfaceMaterial
 from schemas.conventions import unit_sphere

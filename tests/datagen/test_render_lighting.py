@@ -8,15 +8,9 @@ import pytest
 import trimesh
 from PIL import Image
 
+from datagen.geometry.cameras import Camera, look_at, perspective_K, project
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
-from datagen.render.cameras import (
-    Camera,
-    CameraRanges,
-    look_at,
-    perspective_K,
-    project,
-    sample_cameras,
-)
+from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import (
     SH_CONSTANTS,
     Environment,

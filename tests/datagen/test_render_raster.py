@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 import trimesh
 
+from datagen.geometry.cameras import Camera, look_at, perspective_K, unproject, view_directions
 from datagen.render.backends.base import RenderSettings
 from datagen.render.backends.raster import RasterBackend, closed_and_outward
-from datagen.render.cameras import Camera, look_at, perspective_K, unproject, view_directions
 from datagen.render.lights import LightRanges, irradiance, sample_environment
 from datagen.render.materials import linear_to_srgb, srgb_to_linear
 from tests.datagen.test_render_geometry import lopsided

@@ -16,8 +16,8 @@ from PIL import Image
 from scipy.ndimage import map_coordinates
 
 import schemas
+from datagen.geometry.cameras import Camera, project
 from datagen.jobs.manifest import committed_shards
-from datagen.render.cameras import Camera, project
 from datagen.render.cli import add_render_parsers, job_from_args
 from datagen.render.stage import RenderJob, decode_normals
 from tests.datagen.test_render_samples import split_sphere

@@ -19,7 +19,7 @@ import numpy as np
 import trimesh
 from threadpoolctl import ThreadpoolController
 
-from datagen.render.cameras import Camera, view_directions
+from datagen.geometry.cameras import Camera, view_directions
 from datagen.render.lights import Environment, Light
 from datagen.render.materials import SurfaceMaterial
 

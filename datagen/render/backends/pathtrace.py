@@ -23,6 +23,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from datagen.geometry.cameras import Camera
 from datagen.render.backends.base import (
     RenderedView,
     RenderMesh,
@@ -30,7 +31,6 @@ from datagen.render.backends.base import (
     face_camera,
     single_threaded_blas,
 )
-from datagen.render.cameras import Camera
 from datagen.render.lights import LIGHT_KINDS, MAX_LIGHTS, Environment, Light
 from datagen.render.materials import linear_to_srgb, srgb_to_linear
 from schemas.conventions import unit_sphere

@@ -35,6 +35,7 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 import numpy as np  # noqa: E402
 from OpenGL import GL  # noqa: E402
 
+from datagen.geometry.cameras import Camera, project  # noqa: E402
 from datagen.render.backends import raster_shaders as glsl  # noqa: E402
 from datagen.render.backends.base import RenderedView, RenderMesh, RenderSettings  # noqa: E402
 from datagen.render.backends.raster_targets import (  # noqa: E402
@@ -46,7 +47,6 @@ from datagen.render.backends.raster_targets import (  # noqa: E402
     colour_attachments,
     gl_context,
 )
-from datagen.render.cameras import Camera, project  # noqa: E402
 from datagen.render.lights import (  # noqa: E402
     MAX_EMITTERS,
     MAX_LIGHTS,

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from datagen.geometry import PRESETS, tetrahedralize
-from datagen.render.cameras import project
+from datagen.geometry.cameras import project
 from pipelines.image.image_io import Picture
 from pipelines.image.render import HiddenColours, point_colours
 from pipelines.laplacian.network import ModelConfig

@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 
-from datagen.render.cameras import perspective_K, project, unproject
+from datagen.geometry.cameras import perspective_K, project, unproject
 from pipelines.image.raster import rasterize
 from tests.fixtures.meshes import capsule_union
 from tests.fixtures.scenes import render, side_camera

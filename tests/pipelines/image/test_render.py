@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 import trimesh
 
-from datagen.render.cameras import orthographic_K
+from datagen.geometry.cameras import orthographic_K
 from pipelines.image.raster import rasterize
 from pipelines.image.render import carry_weights, render_deformed
 from tests.pipelines.image.conftest import Scene

@@ -9,7 +9,8 @@ import pytest
 import trimesh
 from scipy.ndimage import map_coordinates
 
-from datagen.render.cameras import CameraRanges, project, sample_cameras
+from datagen.geometry.cameras import project
+from datagen.render.cameras import CameraRanges, sample_cameras
 from pipelines.reconstruction.crop import (
     CropBox,
     crop_box,

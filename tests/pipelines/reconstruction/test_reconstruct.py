@@ -9,7 +9,7 @@ import torch
 import trimesh
 from PIL import Image
 
-from datagen.render.cameras import project
+from datagen.geometry.cameras import project
 from pipelines.cli import main as popout
 from pipelines.reconstruction.data import decode_png
 from pipelines.reconstruction.reconstruct import (
