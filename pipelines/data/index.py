@@ -6,10 +6,13 @@ cheap; the heavy columns of a row are read later, by whoever needs them.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
+from typing import TypeVar
 
+import numpy as np
 import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
@@ -20,6 +23,17 @@ from schemas.storage import Storage, is_uri
 KIND = "supervision"
 INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "pose_family",
                  "contact_gap", "n_points", "k"]
+
+Item = TypeVar("Item")
+
+
+def spread(items: Sequence[Item], count: int | None) -> list[Item]:
+    """`count` items evenly spaced over `items`, first and last included (all of them when
+    `count` is None or not smaller): a `--max-shapes` / `--max-views` subset that covers every
+    subject of a split stored subject by subject, not only the first."""
+    if count is None or count >= len(items):
+        return list(items)
+    return [items[i] for i in np.linspace(0, len(items) - 1, count).round().astype(int)]
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,7 @@ import numpy as np
 from tqdm import tqdm
 
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
-from pipelines.data.index import index_shards
+from pipelines.data.index import index_shards, spread
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
 from pipelines.evaluation.cache import CachedWeights, WeightCache
@@ -315,13 +315,6 @@ def _reference(run: _ShapeRun, result: EvalResult, detail: ShapeDetail | None) -
             detail.weights[REFERENCE, count] = run.reference[count]
             detail.deformed[REFERENCE, count] = run.reference_deformed[count][0]
     return True
-
-
-def spread(refs: list[RowRef], count: int | None) -> list[RowRef]:
-    """`count` rows evenly spaced over `refs` (every row when None or when there are fewer)."""
-    if count is None or count >= len(refs):
-        return refs
-    return [refs[i] for i in np.linspace(0, len(refs) - 1, count).round().astype(int)]
 
 
 def _evaluate_shape(task: tuple[int, RowRef], refs: list[RowRef],

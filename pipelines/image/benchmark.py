@@ -31,6 +31,7 @@ from tqdm import tqdm
 
 from datagen.geometry import PRESETS, load_mesh
 from datagen.geometry.cameras import Camera, project
+from pipelines.data.index import spread
 from pipelines.deform.bbw import BBWConvergenceError
 from pipelines.deform.blend import random_smooth_displacements
 from pipelines.deform.handles import farthest_point_handles
@@ -204,7 +205,7 @@ def run_benchmark(render_dir: Path, meshes_dir: Path, recon_model: ReconModel,
     """Weight L1 rows and image-check rows of every orthographic view of the split (at most
     `max_views`), and the figure panels of the first `keep` views. A view without a
     reconstructed surface is a failure row of every method."""
-    chosen = list(render_views(render_dir, split, "orthographic"))[:max_views]
+    chosen = spread(list(render_views(render_dir, split, "orthographic")), max_views)
     if not chosen:
         raise ValueError(f"no orthographic {split} views in {render_dir}")
     weight_rows: list[dict[str, Any]] = []

@@ -173,7 +173,8 @@ def add_image_benchmark(commands: argparse._SubParsersAction) -> argparse.Argume
                         f"models/{DEFAULT_LAPLACIAN.name})")
     parser.add_argument("--handles", type=int, default=32,
                         help="farthest-point handles per view (default 32, the paper's)")
-    parser.add_argument("--max-views", type=int, default=None, help="score only the first N")
+    parser.add_argument("--max-views", type=int, default=None,
+                        help="score only N views, spread evenly over the split")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the handles and their displacements (default 0)")
     parser.add_argument("--split", default="test", help="split to score (default: test)")

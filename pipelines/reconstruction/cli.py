@@ -113,7 +113,8 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
                         help="views to score (default: orthographic)")
     parser.add_argument("--resolution", type=int, default=128,
                         help="occupancy grid points per axis (default: 128)")
-    parser.add_argument("--max-views", type=int, help="score only the first N views")
+    parser.add_argument("--max-views", type=int,
+                        help="score only N views, spread evenly over the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the surface samples")
     parser.add_argument("--figure-views", type=int, default=4,
                         help="views drawn in recon_views.png (input, reconstruction from the "

@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from datagen.geometry.cameras import Camera
 from datagen.geometry.meshes import load_mesh
-from pipelines.data.index import open_shard
+from pipelines.data.index import open_shard, spread
 from pipelines.reconstruction.crop import CropBox, crop_camera, from_ndc, to_ndc
 from pipelines.reconstruction.data import (
     SAMPLE_COLUMNS,
@@ -77,7 +77,7 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
     generator seeded by `seed` and the view's position. A view without a reconstructed surface
     scores NaN and says why in `error`."""
     rows, examples = [], []
-    chosen = list(render_views(render_dir, split, views))[:max_views]
+    chosen = spread(list(render_views(render_dir, split, views)), max_views)
     if not chosen:
         raise ValueError(f"no {views} {split} views in {render_dir}")
     meshes: dict[str, trimesh.Trimesh] = {}

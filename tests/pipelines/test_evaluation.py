@@ -17,7 +17,7 @@ import trimesh
 from scipy import sparse
 
 from pipelines.cli import main as popout
-from pipelines.data.index import index_shards
+from pipelines.data.index import index_shards, spread
 from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
@@ -33,7 +33,6 @@ from pipelines.evaluation.protocol import (
     EvalConfig,
     correspondence_targets,
     evaluate,
-    spread,
 )
 from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
