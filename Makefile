@@ -36,6 +36,12 @@ demo: setup
 	$(VENV)/bin/datagen run workflows/demo.toml --out $(DEMO_DIR)
 	$(VENV)/bin/datagen inspect $(DEMO_DIR)/data --picture $(DEMO_DIR)/sample.png
 	$(VENV)/bin/datagen preview $(DEMO_DIR)/render --out $(DEMO_DIR)/render-sheet.png
+	# Ends as a user would: one held-out render (a test subject the shipped models never saw)
+	# deformed with the shipped models in models/.
+	$(PY) -m pipelines.image.examples --render $(DEMO_DIR)/render/render --out $(DEMO_DIR)/deform
+	$(VENV)/bin/popout deform-image $(DEMO_DIR)/deform/input.png --handles $(DEMO_DIR)/deform/handles.txt \
+		--targets $(DEMO_DIR)/deform/targets.txt --out $(DEMO_DIR)/deformed.png --gif $(DEMO_DIR)/deformed.gif
+	@echo "deformed image: $(DEMO_DIR)/deformed.png; its motion: $(DEMO_DIR)/deformed.gif"
 
 test: setup
 	$(VENV)/bin/ruff check .

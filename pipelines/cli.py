@@ -43,6 +43,7 @@ from pipelines.inference.predict import (
     load_model,
     store_inference_settings,
 )
+from pipelines.options import add_run_options, solver_settings
 from pipelines.reconstruction.cli import add_reconstruction_parsers
 from schemas.conventions import SPLITS, to_unit_sphere
 
@@ -88,7 +89,7 @@ def _methods(args: argparse.Namespace, settings: SolverSettings) -> dict[str, We
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    settings = _solver_settings(args)
+    settings = solver_settings(args)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
                         seed=args.seed, max_shapes=args.max_shapes, split=args.split,
                         displacement=args.displacement, detail_shapes=args.figures,
@@ -129,7 +130,7 @@ def _deform(args: argparse.Namespace) -> int:
     if len(handles) >= len(points):
         raise ValueError(f"{len(handles)} handles but only {len(points)} points")
     model, _ = load_model(_require_file(args.checkpoint, "checkpoint"), args.device)
-    settings = _solver_settings(args)
+    settings = solver_settings(args)
     A = learned_energy(model, to_unit_sphere(points)[0], inference_settings(args.checkpoint),
                        settings.eps)
     weights = bbw_weights(A, handles, settings.tol, settings.max_iter, settings.workers)
@@ -144,30 +145,6 @@ def _deform(args: argparse.Namespace) -> int:
         np.save(args.weights_out, weights)
     print(f"deformed {len(points)} points with {len(handles)} handles -> {args.out}")
     return 0
-
-
-def _solver_settings(args: argparse.Namespace) -> SolverSettings:
-    return SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
-
-
-def _add_solver_options(parser: argparse.ArgumentParser) -> None:
-    defaults = SolverSettings()
-    parser.add_argument("--eps", type=float, default=defaults.eps,
-                        help="ridge of A = L M^-1 L + eps d I, relative to the mean diagonal d "
-                        f"of L M^-1 L (default {defaults.eps:g})")
-    parser.add_argument("--bbw-tol", type=float, default=defaults.tol,
-                        help=f"BBW tolerance in weight units (default {defaults.tol:g})")
-    parser.add_argument("--bbw-workers", type=int, default=defaults.workers,
-                        help="processes that solve the handles' BBW problems in parallel "
-                        "(default: one per CPU when the problem has 500 or more free points)")
-
-
-def _add_run_options(parser: argparse.ArgumentParser) -> None:
-    """The BBW solver's options, the network's device and --quiet: shared by every command
-    that runs the benchmark's protocol."""
-    _add_solver_options(parser)
-    parser.add_argument("--device", default="cpu", help="torch device of the network(s)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _add_evaluate(commands: argparse._SubParsersAction) -> None:
@@ -214,13 +191,13 @@ def _add_evaluate(commands: argparse._SubParsersAction) -> None:
                         "(default 0.1)")
     parser.add_argument("--figures", type=int, default=2,
                         help="shapes to draw weight and deformation pictures of (default 2)")
-    _add_run_options(parser)
+    add_run_options(parser)
     add_engine_options(parser)
     parser.set_defaults(func=_evaluate)
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    settings = _solver_settings(args)
+    settings = solver_settings(args)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=1, seed=args.seed,
                         max_shapes=args.max_shapes, split=args.split, detail_shapes=0,
                         solver=settings)
@@ -256,7 +233,7 @@ def _add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="use only N shapes, spread evenly over the split")
     parser.add_argument("--seed", type=int, default=0, help="seed of the handles")
-    _add_run_options(parser)
+    add_run_options(parser)
     parser.set_defaults(func=_calibrate)
 
 
@@ -268,7 +245,7 @@ def _checkpoint_label(text: str) -> tuple[str, Path]:
 
 
 def _ablation(args: argparse.Namespace) -> int:
-    settings = _solver_settings(args)
+    settings = solver_settings(args)
     labels = [label for label, _ in args.checkpoint]
     if len(set(labels)) != len(labels):
         raise ValueError(f"each --checkpoint needs its own label, got {labels}")
@@ -303,7 +280,7 @@ def _add_ablation(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="evaluate only N shapes, spread evenly over the test split")
     parser.add_argument("--seed", type=int, default=0, help="seed of handles and targets")
-    _add_run_options(parser)
+    add_run_options(parser)
     parser.set_defaults(func=_ablation)
 
 
@@ -325,8 +302,7 @@ def _add_deform(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, required=True, help="deformed point cloud (PLY)")
     parser.add_argument("--weights-out", type=Path, default=None,
                         help="also save the weights [n, h] as .npy")
-    _add_solver_options(parser)
-    parser.add_argument("--device", default="cpu", help="torch device of the network")
+    add_run_options(parser, quiet=False)
     parser.set_defaults(func=_deform)
 
 
@@ -341,8 +317,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_ablation(commands)
     _add_deform(commands)
     add_reconstruction_parsers(commands)
-    _add_solver_options(add_deform_image(commands))
-    _add_solver_options(add_image_benchmark(commands))
+    add_deform_image(commands)
+    add_image_benchmark(commands)
     return parser
 
 

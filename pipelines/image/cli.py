@@ -12,7 +12,6 @@ from tqdm import tqdm
 
 from datagen.geometry import PRESETS
 from pipelines.evaluation.baselines import BaselineFailure
-from pipelines.evaluation.methods import SolverSettings
 from pipelines.image.benchmark import TRUTH_QUALITY, BenchmarkSettings, run_benchmark
 from pipelines.image.benchmark_report import write_report
 from pipelines.image.deformation import STAGES, deform_image
@@ -26,8 +25,15 @@ from pipelines.image.weights import (
     marching_cubes_solver,
 )
 from pipelines.inference.predict import inference_settings, load_model
+from pipelines.options import (
+    add_model_options,
+    add_reconstruction_options,
+    add_render_inputs,
+    add_run_options,
+    solver_settings,
+)
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
-from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, require_model
+from pipelines.shipped_models import require_model
 
 # Frames of --gif when --frames is not given.
 DEFAULT_FRAMES = 12
@@ -37,7 +43,7 @@ def _deform_image(args: argparse.Namespace) -> int:
     picture = read_picture(args.image, args.mask)
     handles = read_pixel_handles(args.handles, picture.mask)
     targets = read_pixel_targets(args.targets, len(handles.pixels))
-    settings = SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers)
+    settings = solver_settings(args)
     frames = args.frames if args.frames is not None else DEFAULT_FRAMES if args.gif else 1
     if frames < 1:
         raise ValueError("--frames must be at least 1")
@@ -78,8 +84,8 @@ def _deform_image(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register `deform-image`; returns its parser for the shared solver options."""
+def add_deform_image(commands: argparse._SubParsersAction) -> None:
+    """Register `deform-image`."""
     parser = commands.add_parser(
         "deform-image", help="deform the object in an image as if it were 3D",
         description="Reconstruct the object (the image's alpha channel or --mask) in 3D, lift "
@@ -106,32 +112,21 @@ def add_deform_image(commands: argparse._SubParsersAction) -> argparse.ArgumentP
                         "else 1: only the target)")
     parser.add_argument("--mask", type=Path, default=None,
                         help="the object's mask (white on black), instead of the alpha channel")
-    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
-                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_LAPLACIAN,
-                        help="Laplacian network checkpoint (default "
-                        f"models/{DEFAULT_LAPLACIAN.name})")
+    add_model_options(parser)
     parser.add_argument("--weights-from", default=LEARNED, choices=WEIGHT_SOURCES,
                         help="learned: BBW on the network's Laplacian of the reconstructed "
                         "points (default); marching_cubes: on the reconstruction's own surface, "
                         "tetrahedralized (fTetWild) with libigl's cotangent Laplacian")
-    parser.add_argument("--resolution", type=int, default=128,
-                        help="marching-cubes grid of the reconstruction (default 128)")
-    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
-                        help="fTetWild preset of the reconstructed points, as `datagen "
-                        "supervise --quality`: use the one the Laplacian network was trained "
-                        "on (default: fast)")
-    parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_reconstruction_options(parser)
+    add_run_options(parser)
     parser.set_defaults(func=_deform_image)
-    return parser
 
 
 def _image_benchmark(args: argparse.Namespace) -> int:
     settings = BenchmarkSettings(
         handles=args.handles, seed=args.seed, resolution=args.resolution,
         tet_quality=args.tet_quality, truth_quality=args.truth_quality,
-        solver=SolverSettings(eps=args.eps, tol=args.bbw_tol, workers=args.bbw_workers))
+        solver=solver_settings(args))
     recon_model = load_reconstructor(require_model(args.recon, "reconstructor"))
     checkpoint = require_model(args.checkpoint, "Laplacian network")
     model, _ = load_model(checkpoint, args.device)
@@ -149,8 +144,8 @@ def _image_benchmark(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_image_benchmark(commands: argparse._SubParsersAction) -> argparse.ArgumentParser:
-    """Register `image-benchmark`; returns its parser for the shared solver options."""
+def add_image_benchmark(commands: argparse._SubParsersAction) -> None:
+    """Register `image-benchmark`."""
     parser = commands.add_parser(
         "image-benchmark", help="the paper's Table 3 and the image check on held-out renders",
         description="Reconstruct every orthographic view of a split of `datagen render` "
@@ -162,33 +157,17 @@ def add_image_benchmark(commands: argparse._SubParsersAction) -> argparse.Argume
         "weights (random smooth handle displacements) against deform-image's drawing with "
         "each method's weights: mask IoU, PSNR, SSIM. Writes table3.csv, table3_per_view.csv, "
         "image_check.csv, table3.md and figures/ into --out.")
-    parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
-    parser.add_argument("--meshes", type=Path, required=True,
-                        help="the meshes folder `datagen render` read (ground truth)")
-    parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
-                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
-    parser.add_argument("--checkpoint", type=Path, default=DEFAULT_LAPLACIAN,
-                        help="Laplacian network checkpoint (default "
-                        f"models/{DEFAULT_LAPLACIAN.name})")
+    add_render_inputs(parser)
+    add_model_options(parser)
     parser.add_argument("--handles", type=int, default=32,
                         help="farthest-point handles per view (default 32, the paper's)")
-    parser.add_argument("--max-views", type=int, default=None,
-                        help="score only N views, spread evenly over the split")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the handles and their displacements (default 0)")
-    parser.add_argument("--split", default="test", help="split to score (default: test)")
-    parser.add_argument("--resolution", type=int, default=128,
-                        help="marching-cubes grid of the reconstruction (default 128)")
-    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
-                        help="fTetWild preset of the reconstructed points, as deform-image "
-                        "(default: fast)")
+    add_reconstruction_options(parser)
     parser.add_argument("--truth-quality", choices=sorted(PRESETS), default=TRUTH_QUALITY,
                         help="fTetWild preset of the ground-truth meshes (default: "
                         f"{TRUTH_QUALITY}, the preset of the Laplacian network's labels)")
     parser.add_argument("--figure-views", type=int, default=2,
                         help="views drawn as Figure 1 under figures/ (default 2)")
-    parser.add_argument("--device", default="cpu", help="torch device of the Laplacian network")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_run_options(parser)
     parser.set_defaults(func=_image_benchmark)
-    return parser

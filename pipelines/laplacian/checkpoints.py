@@ -12,11 +12,10 @@ import json
 from pathlib import Path
 from typing import Any, Protocol
 
-import torch
-
-import schemas
+from pipelines.checkpoint_files import CheckpointKind, load_state, save_state
 
 CHECKPOINT_FORMAT = 1
+LAPLACIAN_KIND = CheckpointKind("Laplacian-network", "`train`", {"format": CHECKPOINT_FORMAT})
 
 
 class JsonConfig(Protocol):
@@ -34,26 +33,12 @@ class JsonConfig(Protocol):
 
 def save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     """Write `state` and the format marker atomically (temporary name, then rename)."""
-    with schemas.atomic_path(Path(path)) as partial:
-        torch.save({"format": CHECKPOINT_FORMAT, **state}, partial)
+    save_state(path, state, LAPLACIAN_KIND)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """Read a checkpoint with weights-only unpickling; a clear error for anything else."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no checkpoint at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for foreign or damaged files
-        # torch's own messages run to several lines and suggest unsafe loading: name the type.
-        raise ValueError(f"{path} is not a readable Laplacian-network checkpoint "
-                         f"({type(exc).__name__} from torch.load); give a RUN/best.pt or "
-                         "RUN/last.pt that `train` wrote") from exc
-    if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a Laplacian-network checkpoint (format "
-                         f"{CHECKPOINT_FORMAT})")
-    return state
+    return load_state(path, LAPLACIAN_KIND)
 
 
 def check_same_config(saved_json: str, current: JsonConfig, what: str, path: Path) -> None:

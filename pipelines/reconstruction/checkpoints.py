@@ -12,38 +12,23 @@ import json
 from pathlib import Path
 from typing import Any
 
-import torch
-
-import schemas
+from pipelines.checkpoint_files import CheckpointKind, load_state, save_state
 from pipelines.reconstruction.config import ReconModelConfig
 from pipelines.reconstruction.model import ReconModel
 
 RECON_FORMAT = 1
-KIND = "reconstructor"
+RECON_KIND = CheckpointKind("reconstructor", "`train recon`",
+                            {"format": RECON_FORMAT, "kind": "reconstructor"})
 
 
 def save_recon_checkpoint(path: Path, state: dict[str, Any]) -> None:
     """Write `state` with the format markers atomically (temporary name, then rename)."""
-    with schemas.atomic_path(Path(path)) as partial:
-        torch.save({"format": RECON_FORMAT, "kind": KIND, **state}, partial)
+    save_state(path, state, RECON_KIND)
 
 
 def load_recon_checkpoint(path: Path) -> dict[str, Any]:
     """Read a reconstructor checkpoint weights-only; a one-line ValueError for anything else."""
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"no reconstructor checkpoint at {path}")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for foreign or damaged files
-        raise ValueError(f"{path} is not a readable reconstructor checkpoint "
-                         f"({type(exc).__name__} from torch.load); give a RUN/best.pt or "
-                         "RUN/last.pt that `train recon` wrote") from exc
-    if not isinstance(state, dict) or state.get("kind") != KIND \
-            or state.get("format") != RECON_FORMAT:
-        raise ValueError(f"{path} is not a reconstructor checkpoint (format {RECON_FORMAT}) "
-                         "written by `train recon`")
-    return state
+    return load_state(path, RECON_KIND)
 
 
 def model_from_state(state: dict[str, Any]) -> ReconModel:

@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from datagen.geometry.tetwild import PRESETS
+from pipelines.options import add_model_options, add_reconstruction_options, add_render_inputs
 from pipelines.reconstruction.evaluate import PER_VIEW_COLUMNS, evaluate_views
 from pipelines.reconstruction.figures import recon_figure
 from pipelines.reconstruction.images import read_image
 from pipelines.reconstruction.metrics import METRICS
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
-from pipelines.shipped_models import DEFAULT_RECON, require_model
+from pipelines.shipped_models import require_model
 
 
 def _rgba(colors: np.ndarray) -> np.ndarray:
@@ -85,12 +85,8 @@ def _add_reconstruct(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--mesh-out", type=Path, help="also write the coloured surface (PLY)")
     parser.add_argument("--mask", type=Path, help="object mask image (white = object); "
                         "overrides the alpha channel")
-    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
-                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
-    parser.add_argument("--resolution", type=int, default=128,
-                        help="occupancy grid points per axis (default: 128)")
-    parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
-                        help="fTetWild preset, as `datagen supervise --quality` (default: fast)")
+    add_model_options(parser, laplacian=False)
+    add_reconstruction_options(parser)
     parser.set_defaults(func=_reconstruct)
 
 
@@ -102,19 +98,11 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
         "point-to-surface distance (meshes' units) and occupancy IoU at the mesh's labelled "
         "query points. Writes recon_per_view.csv, recon_summary.csv and recon_views.png into "
         "--out.")
-    parser.add_argument("--shards", type=Path, required=True, help="DATA/render folder")
-    parser.add_argument("--meshes", type=Path, required=True,
-                        help="the meshes folder `datagen render` read (ground truth)")
-    parser.add_argument("--recon", type=Path, default=DEFAULT_RECON,
-                        help=f"reconstructor checkpoint (default models/{DEFAULT_RECON.name})")
-    parser.add_argument("--out", type=Path, required=True, help="results folder")
-    parser.add_argument("--split", default="test", help="split to score (default: test)")
+    add_render_inputs(parser)
+    add_model_options(parser, laplacian=False)
     parser.add_argument("--views", choices=("orthographic", "all"), default="orthographic",
                         help="views to score (default: orthographic)")
-    parser.add_argument("--resolution", type=int, default=128,
-                        help="occupancy grid points per axis (default: 128)")
-    parser.add_argument("--max-views", type=int,
-                        help="score only N views, spread evenly over the split")
+    add_reconstruction_options(parser, tets=False)
     parser.add_argument("--seed", type=int, default=0, help="seed of the surface samples")
     parser.add_argument("--figure-views", type=int, default=4,
                         help="views drawn in recon_views.png (input, reconstruction from the "

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -32,6 +32,8 @@ from pipelines.reconstruction.data import PointDraws, ReconBatch, ReconStream
 from pipelines.reconstruction.model import ReconModel
 from pipelines.training.config import RunOptions
 from pipelines.training.control import (
+    Progress,
+    TrainSummary,
     close_epoch,
     deterministic,
     rng_state,
@@ -42,26 +44,6 @@ from pipelines.training.logging import MetricsLog
 
 RECON_LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_occupancy", "loss_texture", "iou",
                     "lr", "views_per_s", "elapsed_s")
-
-
-@dataclass
-class ReconProgress:
-    """Where a run stands: the epoch being trained, batches of it done, steps done in all."""
-
-    epoch: int = 0
-    step_in_epoch: int = 0
-    global_step: int = 0
-    best_val: float = math.inf
-
-
-@dataclass
-class ReconSummary:
-    """What `train_recon` returns: final progress, the last logged metrics and why it ended."""
-
-    progress: ReconProgress
-    train: dict[str, float] = field(default_factory=dict)
-    val: dict[str, float] = field(default_factory=dict)
-    stopped_early: bool = False
 
 
 def recon_loss(model: ReconModel, batch: ReconBatch, lambda_texture: float) -> dict[str, Tensor]:
@@ -129,7 +111,7 @@ def _step(model: ReconModel, optimizer: torch.optim.Optimizer,
 
 
 def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
-                config: ReconTrainConfig, options: RunOptions | None = None) -> ReconSummary:
+                config: ReconTrainConfig, options: RunOptions | None = None) -> TrainSummary:
     """Train (or resume) a reconstructor on the views of `shards` (`DATA/render`); see the
     module docstring for the run directory."""
     options = options or RunOptions()
@@ -152,16 +134,16 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
                                  weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.PolynomialLR(
         optimizer, total_iters=config.epochs * steps_per_epoch, power=0.9)
-    progress = ReconProgress()
+    progress = Progress()
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
         schedule.load_state_dict(checkpoint["schedule"])
-        progress = ReconProgress(**checkpoint["progress"])
+        progress = Progress(**checkpoint["progress"])
         set_rng_state(checkpoint["rng"])
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
                      columns=RECON_LOG_FIELDS)
-    summary = ReconSummary(progress)
+    summary = TrainSummary(progress)
     started = time.perf_counter()
 
     def save(path: Path) -> None:

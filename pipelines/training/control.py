@@ -1,15 +1,39 @@
-"""Run control shared by the training loops: RNG state capture, deterministic kernels,
-stopping cleanly on SIGINT/SIGTERM, and the end of an epoch (last.pt, best.pt)."""
+"""Run control shared by the training loops: where a run stands and what it returns, RNG
+state capture, deterministic kernels, stopping cleanly on SIGINT/SIGTERM, and the end of an
+epoch (last.pt, best.pt)."""
 
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
+
+
+@dataclass
+class Progress:
+    """Where a run stands: the epoch being trained, batches of it done, steps done in all."""
+
+    epoch: int = 0
+    step_in_epoch: int = 0
+    global_step: int = 0
+    best_val: float = math.inf
+    world_size: int = 1
+
+
+@dataclass
+class TrainSummary:
+    """What a training loop returns: final progress, the last logged metrics and why it ended."""
+
+    progress: Progress
+    train: dict[str, float] = field(default_factory=dict)
+    val: dict[str, float] = field(default_factory=dict)
+    stopped_early: bool = False
 
 
 def rng_state() -> dict[str, Any]:

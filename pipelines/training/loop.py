@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -33,6 +33,8 @@ from pipelines.laplacian.pointtransformer import plan_levels
 from pipelines.training import distributed
 from pipelines.training.config import RunOptions, TrainConfig, build_optimizer, build_schedule
 from pipelines.training.control import (
+    Progress,
+    TrainSummary,
     close_epoch,
     deterministic,
     rng_state,
@@ -40,27 +42,6 @@ from pipelines.training.control import (
     stop_on_signals,
 )
 from pipelines.training.logging import MetricsLog
-
-
-@dataclass
-class Progress:
-    """Where a run stands: the epoch being trained, batches of it done, steps done in all."""
-
-    epoch: int = 0
-    step_in_epoch: int = 0
-    global_step: int = 0
-    best_val: float = math.inf
-    world_size: int = 1
-
-
-@dataclass
-class TrainSummary:
-    """What `train` returns: final progress, the last logged metrics and why it ended."""
-
-    progress: Progress
-    train: dict[str, float] = field(default_factory=dict)
-    val: dict[str, float] = field(default_factory=dict)
-    stopped_early: bool = False
 
 
 def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Optimizer,

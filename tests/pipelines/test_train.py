@@ -157,7 +157,7 @@ def test_cli_reports_user_errors_in_one_line(tmp_path, capsys, supervision_dir):
     assert message.count("\n") == 0 and "no supervision shards" in message
     assert main(["--shards", str(supervision_dir), "--out", str(tmp_path / "run"), "--resume",
                  "--no-progress"]) == 2
-    assert "no checkpoint" in capsys.readouterr().err
+    assert "no Laplacian-network checkpoint at" in capsys.readouterr().err
 
 
 def test_cli_flags_override_only_the_fields_they_name():
