@@ -10,7 +10,7 @@ from pathlib import Path
 
 from datagen.geometry import PRESETS
 from pipelines.evaluation.methods import SolverSettings
-from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON
+from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, SHIPPED_TET_QUALITY
 
 
 def add_solver_options(parser: argparse.ArgumentParser) -> None:
@@ -67,7 +67,9 @@ def add_reconstruction_options(parser: argparse.ArgumentParser, tets: bool = Tru
     parser.add_argument("--resolution", type=int, default=128,
                         help="occupancy grid points per axis of the marching cubes (default 128)")
     if tets:
-        parser.add_argument("--tet-quality", choices=sorted(PRESETS), default="fast",
+        parser.add_argument("--tet-quality", choices=sorted(PRESETS),
+                            default=SHIPPED_TET_QUALITY,
                             help="fTetWild preset of the reconstructed points, as `datagen "
                             "supervise --quality`: use the one the Laplacian network was "
-                            "trained on (default: fast)")
+                            f"trained on (default: {SHIPPED_TET_QUALITY}, the shipped "
+                            "network's)")

@@ -10,6 +10,10 @@ MODELS = Path(__file__).resolve().parents[1] / "models"
 # The reconstructor (`train recon`) and the Laplacian network (`train`).
 DEFAULT_RECON = MODELS / "reconstructor.pt"
 DEFAULT_LAPLACIAN = MODELS / "laplacian.pt"
+# The fTetWild preset of the shipped Laplacian network's training shapes (`datagen supervise
+# --quality default`): reconstructed surfaces are filled with it, so that the network sees the
+# point distribution it was trained on (`fast` leaves almost every point on the boundary).
+SHIPPED_TET_QUALITY = "default"
 _HOW = {
     "reconstructor": "train one with `train recon --shards DATA/render --out RUN` "
                      "(models/README.md) and pass --recon RUN/best.pt",

@@ -48,6 +48,7 @@ from pipelines.reconstruction.data import camera_from_row, decode_png
 from pipelines.reconstruction.evaluate import render_views, to_view_frame
 from pipelines.reconstruction.model import ReconModel
 from pipelines.reconstruction.reconstruct import Reconstruction, reconstruct, texture
+from pipelines.shipped_models import SHIPPED_TET_QUALITY
 
 # Builds a method's solver (handle indices -> weights on the points) for a reconstruction.
 SolverFactory = Callable[[Reconstruction], WeightSolver]
@@ -75,7 +76,7 @@ class BenchmarkSettings:
     handles: int = 32
     seed: int = 0
     resolution: int = 128
-    tet_quality: str = "fast"
+    tet_quality: str = SHIPPED_TET_QUALITY
     truth_quality: str = TRUTH_QUALITY
     solver: SolverSettings = field(default_factory=SolverSettings)
 

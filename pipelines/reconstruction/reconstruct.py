@@ -35,6 +35,7 @@ from pipelines.reconstruction.crop import (
 )
 from pipelines.reconstruction.data import network_input
 from pipelines.reconstruction.model import ImageFeatures, ReconModel
+from pipelines.shipped_models import SHIPPED_TET_QUALITY
 from schemas.conventions import to_unit_sphere
 
 LEVEL = 0.5
@@ -210,7 +211,7 @@ def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.nda
 
 
 def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: ReconModel, *,
-                resolution: int = 128, tet_quality: str = "fast") -> Reconstruction:
+                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
     """Reconstruct the object of an (H, W, 3|4) uint8 image (the alpha channel or `mask` is
     the object): surface, tet-vertex point cloud with colours, camera and mask."""
     mesh, camera, binary, box = reconstruct_surface(image, mask, model, resolution=resolution)
