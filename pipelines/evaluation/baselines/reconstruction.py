@@ -29,8 +29,9 @@ _TET_CANDIDATES = 16
 # fTetWild settings for the baselines' tet meshes: the fast preset measured in DEPENDENCIES.md
 # (a coarse mesh is enough to carry weights back to the points).
 TETWILD = TetParams(edge_length_fac=0.07, epsilon=2e-3, stop_energy=20.0, num_opt_iter=20)
-# Seconds fTetWild may take on one reconstructed surface before the baseline fails.
-TETWILD_TIMEOUT = 600.0
+# Seconds fTetWild may take on one reconstructed surface before the baseline fails (20-90 s is
+# usual on this 2-core machine; an APSS surface of a creature ran past 9 min).
+TETWILD_TIMEOUT = 300.0
 
 
 @dataclass(frozen=True)
