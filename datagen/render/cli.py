@@ -22,7 +22,7 @@ from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges
-from datagen.render.samples import SampleRanges
+from datagen.render.samples import UNIFORM_REGIONS, SampleRanges
 from datagen.render.stage import OUTPUTS, STAGE, RenderJob, render_stage
 from schemas.options import Option, add_options, option_values
 from schemas.storage import absolute, location
@@ -78,9 +78,12 @@ OPTIONS: dict[type, dict[str, Option]] = {
     },
     SampleRanges: {
         "query_points": Option("labelled query points"),
-        "uniform_fraction": Option("share of them uniform in the bounding box"),
+        "uniform_fraction": Option("share of them uniform in --uniform-region"),
         "sigmas": Option("near-surface Gaussian offsets in bounding radii, one equal share each"),
-        "bbox_padding": Option("box padding as a share of its extent"),
+        "bbox_padding": Option("box padding as a share of its extent (--uniform-region bbox)"),
+        "uniform_region": Option("where the uniform points lie: sphere, the cube about the "
+                                 "bounding sphere (every depth the reconstructor queries); "
+                                 "bbox, the padded bounding box", choices=UNIFORM_REGIONS),
         "surface_points": Option("coloured surface points"),
         "balanced": Option("PIFu's balance: keep half the query points inside, half outside, "
                            "from a pool four times larger", flag="--balance-occupancy"),

@@ -1,7 +1,8 @@
 """Training samples of the pixel-aligned implicit reconstructor, in the mesh's own frame.
 
 Query points are PIFu's mixture: surface points pushed off by Gaussian noise (one share per
-sigma, sigmas in bounding radii) plus points uniform in the padded bounding box; with
+sigma, sigmas in bounding radii) plus uniform points, in the padded bounding box or in the cube
+around the bounding sphere (`uniform_region`); with
 `balanced`, PIFu's balance too: a pool several times larger is drawn and half of the kept
 points are inside, half outside (as far as the pool allows). Their
 inside/outside label thresholds the generalized winding number at 1/2 (libigl's fast
@@ -22,6 +23,13 @@ from datagen.geometry.errors import InputError
 from datagen.render.materials import SurfaceMaterial
 
 NEAR_SURFACE, UNIFORM = 0, 1
+# Where the uniform query points lie: "sphere", the cube of half side SPHERE_CUBE radii about
+# the bounding sphere's centre, covers every depth the reconstructor queries (its grid is the
+# crop's cube, at most 1.2 radii from the centre), so nothing it evaluates is unsupervised;
+# "bbox", the padded bounding box, leaves the depths in front of and behind a flat body
+# unlabelled, and a network trained so extrudes the silhouette through them.
+UNIFORM_REGIONS = ("sphere", "bbox")
+SPHERE_CUBE = 1.25
 # A balanced draw keeps query_points of a pool this many times larger.
 BALANCE_POOL = 4
 
@@ -34,6 +42,7 @@ class SampleRanges:
     uniform_fraction: float = 0.1
     sigmas: tuple[float, ...] = (0.01, 0.05)
     bbox_padding: float = 0.05
+    uniform_region: str = "sphere"
     surface_points: int = 10000
     balanced: bool = False
 
@@ -46,6 +55,9 @@ class SampleRanges:
             raise ValueError("give at least one positive sigma")
         if self.bbox_padding < 0:
             raise ValueError("bounding-box padding must be >= 0")
+        if self.uniform_region not in UNIFORM_REGIONS:
+            raise ValueError(f"uniform region must be one of {UNIFORM_REGIONS}, not "
+                             f"{self.uniform_region!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -77,8 +89,13 @@ def query_points(mesh: trimesh.Trimesh, radius: float, rng: np.random.Generator,
     sigma = np.asarray(ranges.sigmas)[np.arange(n_near) % len(ranges.sigmas)] * radius
     near = surface + rng.normal(size=(n_near, 3)) * sigma[:, None]
     low, high = mesh.bounds
-    pad = ranges.bbox_padding * (high - low)
-    uniform = rng.uniform(low - pad, high + pad, size=(n_uniform, 3))
+    if ranges.uniform_region == "sphere":
+        center = (low + high) / 2.0
+        low, high = center - SPHERE_CUBE * radius, center + SPHERE_CUBE * radius
+    else:
+        pad = ranges.bbox_padding * (high - low)
+        low, high = low - pad, high + pad
+    uniform = rng.uniform(low, high, size=(n_uniform, 3))
     kind = np.repeat(np.array([NEAR_SURFACE, UNIFORM], dtype=np.int8), [n_near, n_uniform])
     return np.concatenate([near, uniform]), kind
 

@@ -119,6 +119,10 @@ class ReconTrainConfig(_JsonConfig):
         Views in the streaming shuffle buffer.
     seed
         Seeds initialization and the data order and draws.
+    init
+        A reconstructor checkpoint (same model config) whose weights the run starts from
+        instead of random ones, with a fresh optimizer and schedule: fine-tuning on new data
+        or samples; "" for none.
     """
 
     epochs: int = field(default=100, metadata=option("passes over the train views"))
@@ -137,6 +141,8 @@ class ReconTrainConfig(_JsonConfig):
         "views to train on", choices=VIEW_FILTERS))
     shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
     seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
+    init: str = field(default="", metadata=option(
+        "start from this reconstructor checkpoint's weights (fine-tuning; same model config)"))
 
     def __post_init__(self) -> None:
         if min(self.epochs, self.batch_size, self.query_points, self.surface_points) < 1:

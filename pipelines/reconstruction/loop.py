@@ -110,6 +110,13 @@ def _step(model: ReconModel, optimizer: torch.optim.Optimizer,
     return {key: float(value.detach()) for key, value in terms.items()}
 
 
+def _initial_weights(path: Path, model_config: ReconModelConfig) -> dict[str, Tensor]:
+    """The weights of the checkpoint a fine-tuning run starts from, checked to fit."""
+    state = load_recon_checkpoint(path)
+    check_same_config(state["model_config"], model_config, "reconstructor model", path)
+    return state["model"]
+
+
 def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
                 config: ReconTrainConfig, options: RunOptions | None = None) -> TrainSummary:
     """Train (or resume) a reconstructor on the views of `shards` (`DATA/render`); see the
@@ -135,6 +142,8 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
     schedule = torch.optim.lr_scheduler.PolynomialLR(
         optimizer, total_iters=config.epochs * steps_per_epoch, power=0.9)
     progress = Progress()
+    if checkpoint is None and config.init:
+        model.load_state_dict(_initial_weights(Path(config.init), model_config))
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])
