@@ -14,7 +14,13 @@ from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import load_mesh
 from datagen.render.backends.base import smooth_normals
 from datagen.render.materials import AlbedoRanges, mesh_material, own_material, random_albedo
-from datagen.render.samples import NEAR_SURFACE, UNIFORM, SampleRanges, recon_samples
+from datagen.render.samples import (
+    NEAR_SURFACE,
+    SPHERE_CUBE,
+    UNIFORM,
+    SampleRanges,
+    recon_samples,
+)
 from schemas.conventions import unit_sphere
 from tests.fixtures.meshes import capsule_union
 
@@ -58,7 +64,8 @@ def test_occupancy_agrees_with_trimesh_containment() -> None:
 
 def test_query_points_mix_surface_offsets_and_the_padded_box() -> None:
     mesh = capsule_union()
-    samples = samples_of(mesh)
+    samples = samples_of(mesh, ranges=SampleRanges(query_points=6000, surface_points=3000,
+                                                   uniform_region="bbox"))
     _, radius = unit_sphere(mesh.vertices)
     kinds = samples.kind
     assert (kinds == UNIFORM).mean() == pytest.approx(RANGES.uniform_fraction, abs=1e-3)
@@ -75,6 +82,21 @@ def test_query_points_mix_surface_offsets_and_the_padded_box() -> None:
     surface, _, _ = trimesh.proximity.closest_point(mesh, samples.surface_points)
     np.testing.assert_allclose(surface, samples.surface_points, atol=1e-6)
     assert np.allclose(np.linalg.norm(samples.surface_normals, axis=1), 1.0, atol=1e-5)
+
+
+def test_uniform_points_fill_the_cube_about_the_bounding_sphere() -> None:
+    # A flat box: the bounding box is thin in z, the reconstructor's query cube is not.
+    mesh = trimesh.creation.box(extents=(1.0, 0.6, 0.1))
+    center, radius = unit_sphere(mesh.vertices)
+    samples = samples_of(mesh)
+    uniform = samples.kind == UNIFORM
+    points = samples.query_points[uniform]
+    assert (np.abs(points - center) <= SPHERE_CUBE * radius + 1e-9).all()
+    beyond = np.abs(points[:, 2] - center[2]) > 0.5
+    # (0.73 - 0.5) / 0.73 of the cube lies that far in z; the bounding box ends at 0.05.
+    assert beyond.mean() > 0.25 and (samples.occupancy[uniform][beyond] == 0).all()
+    with pytest.raises(ValueError, match="uniform region"):
+        SampleRanges(uniform_region="everywhere")
 
 
 def test_balanced_samples_are_half_inside_and_keep_the_mixture() -> None:
