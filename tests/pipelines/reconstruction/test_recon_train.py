@@ -98,3 +98,22 @@ def test_train_laplacian_is_train_without_a_subcommand(supervision_dir, tmp_path
     assert all(torch.equal(a[k], b[k]) for k in a)
     with pytest.raises(ValueError, match="not a reconstructor checkpoint"):
         load_reconstructor(tmp_path / "a" / "last.pt")
+
+
+def test_init_starts_from_a_checkpoints_weights(render_dir, tmp_path) -> None:
+    base = tmp_path / "base"
+    train_recon(render_dir, base, TINY_MODEL, TINY_TRAINING, QUIET)
+    one_step = dataclasses.replace(QUIET, max_steps=1)
+    tuned = dataclasses.replace(TINY_TRAINING, init=str(base / "last.pt"))
+    train_recon(render_dir, tmp_path / "tuned", TINY_MODEL, tuned, one_step)
+    train_recon(render_dir, tmp_path / "fresh", TINY_MODEL, TINY_TRAINING, one_step)
+    start, after, fresh = (load_recon_checkpoint(run / "last.pt")["model"]
+                           for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
+
+    def distance(a, b):
+        return sum(float((a[k].float() - b[k].float()).norm()) for k in a)
+
+    assert distance(after, start) < 0.5 * distance(fresh, start)
+    wider = dataclasses.replace(TINY_MODEL, channels=TINY_MODEL.channels * 2)
+    with pytest.raises(ValueError, match="another reconstructor model config"):
+        train_recon(render_dir, tmp_path / "mismatch", wider, tuned, one_step)
