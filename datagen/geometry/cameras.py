@@ -11,6 +11,7 @@ K[:2, 2], with no division: K's focal terms are then pixels per metre.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,6 +92,14 @@ def orthographic_K(half_height: float, width: int, height: int) -> np.ndarray:
     return np.array([[scale, 0.0, (width - 1) / 2.0],
                      [0.0, scale, (height - 1) / 2.0],
                      [0.0, 0.0, 1.0]])
+
+
+def resized_camera(camera: Camera, width: int, height: int) -> Camera:
+    """The same camera imaging onto a width x height grid over the same field of view: pixel
+    (u, v) of the original lands at ((u + 1/2) s_x - 1/2, (v + 1/2) s_y - 1/2)."""
+    sx, sy = width / camera.width, height / camera.height
+    affine = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    return dataclasses.replace(camera, K=affine @ camera.K, width=width, height=height)
 
 
 def to_camera(points: np.ndarray, camera: Camera) -> np.ndarray:

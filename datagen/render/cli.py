@@ -20,6 +20,7 @@ from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
 from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
+from datagen.render.layers import LayerSettings
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges
 from datagen.render.samples import UNIFORM_REGIONS, SampleRanges
@@ -88,11 +89,18 @@ OPTIONS: dict[type, dict[str, Option]] = {
         "balanced": Option("PIFu's balance: keep half the query points inside, half outside, "
                            "from a pool four times larger", flag="--balance-occupancy"),
     },
+    LayerSettings: {
+        "count": Option("surface crossings kept per pixel ray (entry, exit, entry, ...)",
+                        flag="--layers"),
+        "size": Option("side of the depth-layer grid in pixels (the view resized)",
+                       flag="--layer-size"),
+    },
 }
 GROUPS = {
     CameraRanges: "cameras (azimuth is stratified over the full circle)",
     LightRanges: "lights (strengths are irradiance at the object centre)",
     SampleRanges: "reconstructor samples (per mesh)",
+    LayerSettings: "peeled depth layers (per view)",
 }
 
 
@@ -109,6 +117,7 @@ def job_from_args(args: argparse.Namespace) -> RenderJob:
         lights=LightRanges(**values(LightRanges, up=args.up)),
         albedo=AlbedoRanges(**values(AlbedoRanges)),
         samples=SampleRanges(**values(SampleRanges)),
+        layers=LayerSettings(**values(LayerSettings)),
         split_by=args.split_by,
         split_fractions=tuple(args.split_fractions),
     )

@@ -32,6 +32,7 @@ from datagen.render.backends.base import (
     make_backend,
 )
 from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.layers import LayerSettings, ViewLayers, view_layers
 from datagen.render.lights import Environment, Light, LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, SurfaceMaterial, mesh_material
 from datagen.render.samples import ReconSamples, SampleRanges, recon_samples
@@ -54,6 +55,7 @@ class RenderJob:
     lights: LightRanges = field(default_factory=LightRanges)
     albedo: AlbedoRanges = field(default_factory=AlbedoRanges)
     samples: SampleRanges = field(default_factory=SampleRanges)
+    layers: LayerSettings = field(default_factory=LayerSettings)
     require_watertight: bool = False
     split_by: str = "auto"
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
@@ -78,7 +80,7 @@ class RenderJob:
     def from_params(cls, params: dict[str, Any]) -> RenderJob:
         """Rebuild the job from `to_params` output (lists back to tuples)."""
         nested = {"settings": RenderSettings, "cameras": CameraRanges, "lights": LightRanges,
-                  "albedo": AlbedoRanges, "samples": SampleRanges}
+                  "albedo": AlbedoRanges, "samples": SampleRanges, "layers": LayerSettings}
         known = {f.name for f in fields(cls)}
         values = {}
         for name, value in params.items():
@@ -116,6 +118,23 @@ def encode_normals(normals: np.ndarray) -> np.ndarray:
 def decode_normals(pixels: np.ndarray) -> np.ndarray:
     """Inverse of `encode_normals` up to 8-bit rounding."""
     return pixels.astype(np.float32) / 127.5 - 1.0
+
+
+def side_by_side(layers: np.ndarray) -> np.ndarray:
+    """(K, s, s[, 3]) layers as one (s, K * s[, 3]) image, layer k in columns k*s .. (k+1)*s."""
+    return np.concatenate(list(layers), axis=1)
+
+
+def _layer_columns(layers: ViewLayers) -> dict[str, Any]:
+    return {
+        "layer_count": layers.depth.shape[0],
+        "layer_size": layers.depth.shape[1],
+        "layer_K": layers.camera.K.ravel(),
+        "layer_depth": layers.depth.ravel(),
+        "layer_hits": np.minimum(layers.hits, 127).astype(np.int8).ravel(),
+        "layer_albedo_png": png_bytes(side_by_side(layers.albedo)),
+        "layer_normals_png": png_bytes(side_by_side(encode_normals(layers.normals))),
+    }
 
 
 def _identity(item: InputItem, job: RenderJob) -> dict[str, Any]:
@@ -170,7 +189,8 @@ def _camera_columns(camera: Camera, up: str) -> dict[str, Any]:
 
 def _view_row(identity: dict[str, Any], params_hash: str, view: int, render_seed: int,
               camera: Camera, lighting: tuple[list[Light], Environment], image: RenderedView,
-              backend: str, detail: str, material: SurfaceMaterial, up: str) -> dict[str, Any]:
+              layers: ViewLayers, backend: str, detail: str, material: SurfaceMaterial,
+              up: str) -> dict[str, Any]:
     digest = f"{identity['source_sha256']}\0{params_hash}\0{view}".encode()
     return {
         "sample_id": hashlib.sha256(digest).hexdigest()[:32],
@@ -186,6 +206,7 @@ def _view_row(identity: dict[str, Any], params_hash: str, view: int, render_seed
         "normals_png": png_bytes(encode_normals(image.normals)),
         **_camera_columns(camera, up),
         **_light_columns(*lighting),
+        **_layer_columns(layers),
     }
 
 
@@ -263,9 +284,10 @@ def process_render(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
     for view, (camera, (lights, environment), seed) in enumerate(
             zip(cameras, lighting, render_seeds.tolist(), strict=True)):
         image = backend.render(camera, lights, environment, seed)
+        layers = view_layers(render_mesh, camera, job.layers)
         views.append(_view_row(identity, params["params_hash"], view, seed, camera,
-                               (lights, environment), image, backend.name, detail, material,
-                               job.cameras.up))
+                               (lights, environment), image, layers, backend.name, detail,
+                               material, job.cameras.up))
     row = _samples_row(identity, params["params_hash"], samples, material, watertight, center,
                        radius, job)
     return {"render": views, "recon_samples": [row]}

@@ -11,6 +11,7 @@ from __future__ import annotations
 import fpsample
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 
 def farthest_point_handles(points: np.ndarray, count: int, seed: int) -> np.ndarray:
@@ -65,3 +66,23 @@ def transfer_points(face_ids: np.ndarray, barycentric: np.ndarray, other_V: np.n
     """
     corners = np.asarray(other_V, dtype=np.float64)[np.asarray(surface_F)[face_ids]]
     return np.einsum("mc,mcd->md", np.asarray(barycentric, dtype=np.float64), corners)
+
+
+def handle_vertices(vertices: np.ndarray, handle_points: np.ndarray) -> np.ndarray:
+    """Distinct vertex per handle: the nearest one, or for a handle whose nearest vertex an
+    earlier handle already took, the nearest vertex not yet taken.
+
+    Handles are taken in order, so the earlier of two colliding handles keeps the vertex.
+    Requires no more handles than vertices.
+    """
+    count = len(handle_points)
+    _, near = cKDTree(vertices).query(handle_points, count)
+    near = np.asarray(near).reshape(count, count)
+    # A greedy first-free pick in handle order (no library does this): among a handle's
+    # `count` nearest vertices at most count - 1 are taken, so one is always free.
+    taken: set[int] = set()
+    chosen = np.empty(count, dtype=np.int64)
+    for k, row in enumerate(near):
+        chosen[k] = next(int(v) for v in row if int(v) not in taken)
+        taken.add(int(chosen[k]))
+    return chosen

@@ -12,9 +12,10 @@ Each method's weights on the reconstructed points score Weight L1 x100 against t
 The image check moves the handles by seeded random smooth displacements. The truth is the
 ground-truth mesh deformed by its ground-truth weights, drawn with the view's camera; ours is
 the reconstruction deformed by a method's weights, drawn as `popout deform-image` draws it.
-Both are coloured as deform-image colours (the input's pixel where the rest pose showed the
-point; a hidden point from the texture branch for ours, from the mesh's coloured surface
-samples for the truth) and composited over the same inpainted background.
+The truth is coloured from the input's pixel where the rest pose showed the point and from the
+mesh's coloured surface samples where it was hidden; ours is drawn exactly as deform-image
+draws it (the input's pixels on the front sheet, the reconstruction's colours where hidden).
+Both are composited over the same inpainted background.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 import trimesh
 from tqdm import tqdm
 
@@ -39,15 +41,15 @@ from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings, WeightSolver
 from pipelines.evaluation.metrics import weight_l1
 from pipelines.image.check import GROUND_TRUTH, ground_truth_weights, image_scores
-from pipelines.image.composite import composite, inpaint_background
+from pipelines.image.composite import composite
+from pipelines.image.deformation import draw, prepare_scene
 from pipelines.image.image_io import Picture
 from pipelines.image.raster import rasterize
 from pipelines.image.render import HiddenColours, carry_weights, point_colours, render_deformed
 from pipelines.reconstruction.crop import object_mask
 from pipelines.reconstruction.data import camera_from_row, decode_png
 from pipelines.reconstruction.evaluate import render_views, to_view_frame
-from pipelines.reconstruction.model import ReconModel
-from pipelines.reconstruction.reconstruct import Reconstruction, reconstruct, texture
+from pipelines.reconstruction.reconstruct import Reconstruction, reconstruct
 from pipelines.shipped_models import SHIPPED_TET_QUALITY
 
 # Builds a method's solver (handle indices -> weights on the points) for a reconstruction.
@@ -132,8 +134,8 @@ def _drawn(picture: Picture, background: np.ndarray, rest: np.ndarray, moved: np
 
 
 def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
-               solvers: dict[str, SolverFactory], hidden_colours: HiddenColours,
-               settings: BenchmarkSettings, cache_dir: Path | None = None) -> ViewScores:
+               solvers: dict[str, SolverFactory], settings: BenchmarkSettings,
+               cache_dir: Path | None = None) -> ViewScores:
     """Weight L1 x100 of every method against the ground truth on the reconstructed points,
     and the image check, for one view; a method that fails gets a row with its error."""
     points = recon.points
@@ -143,7 +145,8 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
     moved_mesh = truth.to_mesh(points[handles] + displacements) - handle_mesh
     vertices = np.asarray(truth.mesh.vertices, dtype=np.float64)
     faces = np.asarray(truth.mesh.faces, dtype=np.int64)
-    background = inpaint_background(picture.rgb, picture.mask)
+    scene = prepare_scene(picture, recon)
+    background = scene.background
     handle_pixels = project(points[handles], recon.camera)[0]
     target_pixels = project(points[handles] + displacements, recon.camera)[0]
     try:
@@ -163,7 +166,6 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
                                  truth.hidden_colours)
     weight_rows, image_rows = [], []
     deformed: dict[str, np.ndarray | None] = {}
-    rest = np.asarray(recon.mesh.vertices, dtype=np.float64)
     for name, solver in solvers.items():
         try:
             weights = solver(recon)(handles)
@@ -173,10 +175,9 @@ def score_view(picture: Picture, recon: Reconstruction, truth: TruthScene,
             deformed[name] = None
             continue
         weight_rows.append(_row(name, len(points), weight_l1(truth_weights, weights)))
-        moved = rest + carry_weights(points, weights, rest) @ displacements
-        ours_rgb, ours_mask = _drawn(picture, background, rest, moved,
-                                     np.asarray(recon.mesh.faces, dtype=np.int64),
-                                     recon.camera, hidden_colours)
+        render = draw(scene, carry_weights(points, weights, scene.sheet.vertices),
+                      carry_weights(points, weights, scene.hidden.vertices), displacements)
+        ours_rgb, ours_mask = composite(scene.background, render), render.mask
         deformed[name] = ours_rgb
         scores = image_scores(ours_rgb, ours_mask, true_rgb, true_mask)
         image_rows.append(_image_row(name, scores.mask_iou, scores.psnr, scores.ssim))
@@ -198,7 +199,7 @@ def _image_row(method: str, iou: float = float("nan"), psnr: float = float("nan"
     return {"method": method, "mask_iou": iou, "psnr": psnr, "ssim": ssim, "error": error}
 
 
-def run_benchmark(render_dir: Path, meshes_dir: Path, recon_model: ReconModel,
+def run_benchmark(render_dir: Path, meshes_dir: Path, recon_model: torch.nn.Module,
                   solvers: dict[str, SolverFactory], settings: BenchmarkSettings, *,
                   split: str = "test", max_views: int | None = None, keep: int = 2,
                   progress: bool = True) -> tuple[list[dict[str, Any]], list[dict[str, Any]],
@@ -236,10 +237,7 @@ def run_benchmark(render_dir: Path, meshes_dir: Path, recon_model: ReconModel,
                                                                 recon.box, size),
                 point_colours(np.asarray(samples["surface_points"]).reshape(-1, 3),
                               np.asarray(samples["surface_rgb"]).reshape(-1, 3)))
-            scores = score_view(picture, recon, truth, solvers,
-                                lambda p, recon=recon, image=image: texture(
-                                    recon_model, image, recon.camera, p),
-                                settings, Path(cache))
+            scores = score_view(picture, recon, truth, solvers, settings, Path(cache))
             weight_rows += [{**key, **row} for row in scores.weight_rows]
             image_rows += [{**key, **row} for row in scores.image_rows]
             if len(figures) < keep:

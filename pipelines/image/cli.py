@@ -32,7 +32,7 @@ from pipelines.options import (
     add_run_options,
     solver_settings,
 )
-from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
+from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct
 from pipelines.shipped_models import require_model
 
 # Frames of --gif when --frames is not given.
@@ -66,9 +66,7 @@ def _deform_image(args: argparse.Namespace) -> int:
         reconstructed = time.perf_counter() - start
         bar.set_postfix_str("reconstruct")
         bar.update()
-        result = deform_image(picture, recon, handles, targets, solver,
-                              partial(texture, recon_model, picture.image, recon.camera,
-                                      mask=picture.reconstructor_mask), frames,
+        result = deform_image(picture, recon, handles, targets, solver, frames,
                               lambda stage: (bar.set_postfix_str(stage), bar.update()))
     except BaselineFailure as exc:
         raise ValueError(str(exc)) from exc
@@ -89,13 +87,14 @@ def add_deform_image(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "deform-image", help="deform the object in an image as if it were 3D",
         description="Reconstruct the object (the image's alpha channel or --mask) in 3D, lift "
-        "each handle pixel to the front-most reconstructed surface point under it, solve "
-        "bounded biharmonic weights on the reconstructed points (learned Laplacian, or the "
-        "reconstruction's marching-cubes tet mesh), move the handles to their targets and draw "
-        "the deformed object with the same camera: colours from the input where it was "
-        "visible, from the reconstructor's texture where it was hidden, the uncovered "
-        "background inpainted. An RGBA input gives an RGBA output whose alpha is the deformed "
-        "object's mask.")
+        "each handle pixel (any pixel of the object) to the front-most reconstructed surface "
+        "point under it, solve bounded biharmonic weights on the reconstructed points (learned "
+        "Laplacian, or the reconstruction's marching-cubes tet mesh), move the handles to "
+        "their targets and draw the deformed object with the same camera: the input's own "
+        "pixels move with their surface points (targets equal to the handles give the input "
+        "back), surfaces the input hid take the reconstruction's colours, the uncovered "
+        "background is inpainted. An RGBA input gives an RGBA output whose alpha is the "
+        "deformed object's.")
     parser.add_argument("image", type=Path, help="input image (PNG; RGBA, or RGB with --mask)")
     parser.add_argument("--handles", type=Path, required=True,
                         help="text file, one handle per line: pixel 'u v' (column, row) on "

@@ -20,8 +20,12 @@ def inpaint_background(rgb: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return cv2.inpaint(np.ascontiguousarray(rgb), region, INPAINT_RADIUS, cv2.INPAINT_TELEA)
 
 
-def composite(background: np.ndarray, render: ObjectRender) -> np.ndarray:
-    """The deformed object (H, W, 3 uint8) over the inpainted background."""
-    out = background.copy()
-    out[render.mask] = np.round(render.rgb[render.mask] * 255.0).astype(np.uint8)
-    return out
+def composite(background: np.ndarray, render: ObjectRender, blend: bool = True) -> np.ndarray:
+    """The deformed object (H, W, 3 uint8) over the inpainted background: blended by its
+    alpha, or (`blend` False, for an RGBA output that keeps the alpha apart) its colour alone
+    where it covers a pixel."""
+    out = background.astype(np.float64) / 255.0
+    mask = render.mask
+    alpha = render.alpha[mask][:, None] if blend else 1.0
+    out[mask] = alpha * render.rgb[mask] + (1.0 - alpha) * out[mask]
+    return np.round(out * 255.0).astype(np.uint8)

@@ -1,8 +1,9 @@
 """Handles and targets given as pixels, lifted to the reconstructed object.
 
 Handles file: one handle per line, `u v` in pixels (column, row; pixel centres are integers).
-Each is lifted to the front-most reconstructed surface point under that pixel and then to the
-nearest reconstructed point (the points carry the weights). Targets file: one line per handle,
+Each is lifted to the front-most reconstructed surface point under that pixel (every mask pixel
+has one: `Reconstruction.front_depth`) and then to the nearest reconstructed point (the points
+carry the weights). Targets file: one line per handle,
 in order, `u v` (the handle keeps its depth) or `u v dz`, dz in pixels at the handle's depth,
 positive away from the camera. Blank lines and '#' comments are skipped, as in `popout deform`.
 """
@@ -16,8 +17,7 @@ import numpy as np
 
 from datagen.geometry.cameras import Camera, unproject
 from pipelines.deform.handle_files import HandleFileError, numbered_lines, parse_floats
-from pipelines.evaluation.baselines.reconstruction import handle_vertices
-from pipelines.image.raster import Fragments
+from pipelines.deform.handles import handle_vertices
 
 
 @dataclass(frozen=True)
@@ -66,16 +66,17 @@ def read_pixel_targets(path: Path, count: int) -> np.ndarray:
     return np.array(rows)
 
 
-def lift_handles(handles: PixelHandles, fragments: Fragments, camera: Camera,
+def lift_handles(handles: PixelHandles, front_depth: np.ndarray, camera: Camera,
                  points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Each handle's reconstructed point (indices [h]: the nearest, or the nearest one no
     earlier handle took, so that handles a few pixels apart stay distinct) and the depth [h] of
-    the front-most surface point under its pixel (from the rest-pose `fragments`)."""
-    for line, pixel in zip(handles.lines, handles.pixels, strict=True):
-        if not _on(fragments.mask, pixel):
-            raise HandleFileError(f"handles file {handles.path} line {line}: the reconstruction "
-                                  f"has no surface under pixel ({pixel[0]:g}, {pixel[1]:g})")
-    depths = np.array([fragments.depth[_pixel_index(pixel)] for pixel in handles.pixels])
+    the front-most surface point under its pixel (`front_depth`, finite on the mask)."""
+    depths = np.array([front_depth[_pixel_index(pixel)] if _on(np.isfinite(front_depth), pixel)
+                       else np.inf for pixel in handles.pixels])
+    for line, pixel, depth in zip(handles.lines, handles.pixels, depths, strict=True):
+        if not np.isfinite(depth):
+            raise HandleFileError(f"handles file {handles.path} line {line}: pixel "
+                                  f"({pixel[0]:g}, {pixel[1]:g}) is off the object")
     if len(handles.pixels) >= len(points):
         raise HandleFileError(f"handles file {handles.path} has {len(handles.pixels)} handles "
                               f"but the reconstruction only {len(points)} points")

@@ -20,6 +20,9 @@ from datagen.geometry.cameras import Camera, project
 _CHUNK = 500_000
 # Coverage tolerance on barycentric coordinates, so pixels on a shared edge are not lost.
 _EDGE = -1e-9
+# Bounding boxes grow by this many pixels, so a vertex that lands on a pixel centre up to
+# rounding (a pixel lifted to 3D and projected back) still covers that pixel.
+_SNAP = 1e-6
 
 
 @dataclass(frozen=True)
@@ -47,8 +50,9 @@ def rasterize(vertices: np.ndarray, faces: np.ndarray, camera: Camera) -> Fragme
     uv, z = project(np.asarray(vertices, dtype=np.float64), camera)
     faces = np.asarray(faces, dtype=np.int64)
     corners = uv[faces]
-    low = np.maximum(np.ceil(corners.min(axis=1)), 0).astype(np.int64)
-    high = np.minimum(np.floor(corners.max(axis=1)), [width - 1, height - 1]).astype(np.int64)
+    low = np.maximum(np.ceil(corners.min(axis=1) - _SNAP), 0).astype(np.int64)
+    high = np.minimum(np.floor(corners.max(axis=1) + _SNAP),
+                      [width - 1, height - 1]).astype(np.int64)
     span = np.maximum(high - low + 1, 0)
     count = span[:, 0] * span[:, 1]
     in_front = (z[faces] > 0).all(axis=1)

@@ -1,5 +1,6 @@
-"""The deformed object drawn with the input's camera, coloured from the input where the rest
-pose showed it and from the reconstructor's texture where it was hidden.
+"""A deformed mesh drawn with the input's camera, coloured from the input where the rest pose
+showed it and from a colour function where it was hidden (the image benchmark draws the
+ground-truth mesh so; reconstructions are drawn by `sheet_render`).
 
 Every pixel the deformed mesh covers sees one surface point (triangle and barycentric
 coordinates); the same coordinates in the rest-pose mesh give where that point was. If the
@@ -20,7 +21,7 @@ from scipy.spatial import cKDTree
 from datagen.geometry.cameras import Camera, project
 from pipelines.image.raster import Fragments, rasterize
 
-# RGB in [0, 1] of world points [n, 3] in the rest pose: the reconstructor's texture branch.
+# RGB in [0, 1] of world points [n, 3] in the rest pose, for the parts the input hides.
 HiddenColours = Callable[[np.ndarray], np.ndarray]
 # A rest-pose point counts as shown when its depth is within this many pixel widths of the
 # front-most surface at its pixel (steep surfaces change depth fast within a pixel).
@@ -31,10 +32,12 @@ CARRY_NEIGHBOURS = 4
 
 @dataclass(frozen=True)
 class ObjectRender:
-    """The deformed object alone: RGB (H, W, 3) float in [0, 1] on its mask, its mask, and
-    which of its pixels were coloured by the texture (hidden in the input)."""
+    """The deformed object alone: RGB (H, W, 3) float in [0, 1] on its mask, its coverage
+    alpha (H, W) in [0, 1], its mask, and which of its pixels were coloured as hidden in the
+    input."""
 
     rgb: np.ndarray
+    alpha: np.ndarray
     mask: np.ndarray
     hidden: np.ndarray
 
@@ -74,8 +77,8 @@ def render_deformed(rest: np.ndarray, deformed: np.ndarray, faces: np.ndarray, c
     rgb[covered] = colours
     hidden = np.zeros(height * width, dtype=bool)
     hidden[covered[~shown]] = True
-    return ObjectRender(rgb.reshape(height, width, 3), fragments.mask,
-                        hidden.reshape(height, width))
+    return ObjectRender(rgb.reshape(height, width, 3), fragments.mask.astype(np.float64),
+                        fragments.mask, hidden.reshape(height, width))
 
 
 def _shown(uv: np.ndarray, depth: np.ndarray, mask: np.ndarray, rest_fragments: Fragments,

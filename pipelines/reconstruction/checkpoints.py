@@ -12,9 +12,19 @@ import json
 from pathlib import Path
 from typing import Any
 
+from torch import nn
+
 from pipelines.checkpoint_files import CheckpointKind, load_state, save_state
-from pipelines.reconstruction.config import ReconModelConfig
+from pipelines.reconstruction.config import LayeredModelConfig, ReconModelConfig
+from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel
+
+# The reconstructors by the `model` field of their model config (PIFu checkpoints written
+# before the field existed have none).
+MODELS: dict[str, tuple[type, type[nn.Module]]] = {
+    "layers": (LayeredModelConfig, LayeredModel),
+    "pifu": (ReconModelConfig, ReconModel),
+}
 
 RECON_FORMAT = 1
 RECON_KIND = CheckpointKind("reconstructor", "`train recon`",
@@ -31,9 +41,24 @@ def load_recon_checkpoint(path: Path) -> dict[str, Any]:
     return load_state(path, RECON_KIND)
 
 
-def model_from_state(state: dict[str, Any]) -> ReconModel:
+def model_name(state: dict[str, Any]) -> str:
+    """Which reconstructor ("layers" or "pifu") a checkpoint holds."""
+    return json.loads(state["model_config"]).get("model", "pifu")
+
+
+def model_config_from_state(state: dict[str, Any]) -> Any:
+    """The model config of a checkpoint, of its reconstructor's config class."""
+    values = json.loads(state["model_config"])
+    name = values.get("model", "pifu")
+    if name not in MODELS:
+        raise ValueError(f"the checkpoint holds an unknown reconstructor {name!r}")
+    return MODELS[name][0].from_dict(values)
+
+
+def model_from_state(state: dict[str, Any]) -> nn.Module:
     """The model a checkpoint holds, in eval mode on the CPU."""
-    model = ReconModel(ReconModelConfig.from_dict(json.loads(state["model_config"])))
+    config = model_config_from_state(state)
+    model = MODELS[config.model][1](config)
     try:
         model.load_state_dict(state["model"])
     except RuntimeError as exc:  # torch lists every mismatched tensor on many lines

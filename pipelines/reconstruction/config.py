@@ -5,7 +5,11 @@ reads it from the checkpoint and crops user images exactly as training cropped r
 `ReconTrainConfig` holds everything else that changes what a run learns. Both are stored as
 JSON in every checkpoint; their option fields are `train recon`'s flags.
 
-Presets:
+Two reconstructors (`--model`): "layers", the layered-depth U-Net (`LayeredModelConfig`,
+`LayeredTrainConfig`), and "pifu", the pixel-aligned implicit function (`ReconModelConfig`,
+`ReconTrainConfig`). The model config's `model` field names which one a checkpoint holds.
+
+PIFu presets:
 - "paper": PIFu's sizes (512 x 512 input, 4 stacked hourglasses of depth 2 and width 256, the
   MLP 257-1024-512-256-128-1 with skips, PIFu's ConvBlocks, 5,000 query points per view) and
   Tex-PIFu's texture branch (its own image filter, RGB at 5,000 jittered surface points), for
@@ -25,6 +29,7 @@ from pipelines.reconstruction.crop import DEFAULT_MARGIN
 from schemas.options import option
 
 VIEW_FILTERS = ("orthographic", "all")
+MODELS = ("layers", "pifu")
 
 
 class _JsonConfig:
@@ -78,8 +83,11 @@ class ReconModelConfig(_JsonConfig):
     texture_stacks: int = 1
     texture_feature_dim: int = 256
     texture_mlp_widths: tuple[int, ...] = (1024, 512, 256, 128)
+    model: str = "pifu"
 
     def __post_init__(self) -> None:
+        if self.model != "pifu":
+            raise ValueError(f"a PIFu model config names model 'pifu', not {self.model!r}")
         if self.image_size < 16 or self.image_size % 4:
             raise ValueError("image_size must be a multiple of 4 and at least 16")
         if self.image_size // 4 < 2 ** self.depth:
@@ -152,6 +160,100 @@ class ReconTrainConfig(_JsonConfig):
         if self.views not in VIEW_FILTERS:
             raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
 
+
+@dataclass(frozen=True)
+class LayeredModelConfig(_JsonConfig):
+    """Architecture and input of the layered-depth reconstructor.
+
+    Attributes
+    ----------
+    image_size, crop_margin
+        Side of the square network input and the crop margin (as PIFu's).
+    output_size
+        Side of the predicted layer maps; image_size must be a multiple of it.
+    layers
+        K, the peeled depth layers predicted per pixel (entry, exit, entry, exit, ...).
+    widths
+        U-Net widths from the output resolution down; each further level halves it.
+    """
+
+    image_size: int = field(default=256, metadata=option("network input side in pixels"))
+    crop_margin: float = field(default=DEFAULT_MARGIN, metadata=option(
+        "share of the mask's longer side added around it when cropping"))
+    output_size: int = field(default=128, metadata=option("side of the predicted layer maps"))
+    layers: int = field(default=4, metadata=option("depth layers per pixel"))
+    widths: tuple[int, ...] = field(default=(16, 32, 48, 64, 96), metadata=option(
+        "U-Net widths from the output resolution down"))
+    model: str = "layers"
+
+    def __post_init__(self) -> None:
+        if self.model != "layers":
+            raise ValueError(f"a layered model config names model 'layers', not {self.model!r}")
+        if self.image_size % self.output_size or self.output_size < 8:
+            raise ValueError("image_size must be a multiple of output_size (at least 8)")
+        if self.output_size % 2 ** (len(self.widths) - 1):
+            raise ValueError(f"output_size {self.output_size} cannot be halved "
+                             f"{len(self.widths) - 1} times")
+        if self.layers < 2 or self.layers % 2:
+            raise ValueError("layers must be an even number (entry and exit pairs), at least 2")
+        if not 0.0 <= self.crop_margin <= 2.0:
+            raise ValueError("crop_margin must lie in [0, 2]")
+
+
+@dataclass(frozen=True)
+class LayeredTrainConfig(_JsonConfig):
+    """What a layered-reconstructor run learns with.
+
+    Attributes
+    ----------
+    epochs, batch_size, lr, weight_decay, grad_clip, crop_jitter, views, shuffle_buffer,
+    seed, init
+        As `ReconTrainConfig`'s.
+    occluded_weight
+        Weight of the depth L1 on layers 2..K relative to layer 1 (PeeledHuman weights hidden
+        layers up: they are the ones a silhouette does not explain).
+    lambda_hit, lambda_gradient, lambda_chamfer, lambda_albedo
+        Weights of the hit BCE, the L1 on depth gradients, the Chamfer distance between
+        back-projected predicted and true layer points, and the albedo L1.
+    chamfer_points
+        Points per view drawn for the Chamfer term.
+    """
+
+    epochs: int = field(default=30, metadata=option("passes over the train views"))
+    batch_size: int = field(default=8, metadata=option("views per batch"))
+    lr: float = field(default=2e-3, metadata=option("Adam's initial learning rate"))
+    weight_decay: float = field(default=0.0, metadata=option("Adam's L2 penalty"))
+    grad_clip: float = field(default=1.0, metadata=option("max gradient norm (0: off)"))
+    crop_jitter: float = field(default=0.05, metadata=option(
+        "random scale and shift of training crops, share of the box side"))
+    occluded_weight: float = field(default=3.0, metadata=option(
+        "depth L1 weight of layers 2..K relative to layer 1"))
+    lambda_hit: float = field(default=1.0, metadata=option("weight of the hit BCE"))
+    lambda_gradient: float = field(default=1.0, metadata=option(
+        "weight of the depth-gradient L1"))
+    lambda_chamfer: float = field(default=1.0, metadata=option("weight of the Chamfer term"))
+    lambda_albedo: float = field(default=0.5, metadata=option("weight of the albedo L1"))
+    chamfer_points: int = field(default=1024, metadata=option(
+        "points per view in the Chamfer term"))
+    views: str = field(default="orthographic", metadata=option(
+        "views to train on", choices=VIEW_FILTERS))
+    shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
+    seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
+    init: str = field(default="", metadata=option(
+        "start from this reconstructor checkpoint's weights (fine-tuning; same model config)"))
+
+    def __post_init__(self) -> None:
+        if min(self.epochs, self.batch_size, self.chamfer_points) < 1:
+            raise ValueError("epochs, batch_size and chamfer_points must be at least 1")
+        if not 0.0 <= self.crop_jitter < 0.5:
+            raise ValueError("crop_jitter must lie in [0, 0.5)")
+        if self.views not in VIEW_FILTERS:
+            raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
+
+
+LAYERED_PRESETS: dict[str, tuple[LayeredModelConfig, LayeredTrainConfig]] = {
+    "cpu": (LayeredModelConfig(), LayeredTrainConfig()),
+}
 
 CPU_MODEL = ReconModelConfig(image_size=256, stem_channels=32, channels=64, stacks=1, depth=2,
                              feature_dim=64, mlp_widths=(128, 64, 32), texture_channels=32,

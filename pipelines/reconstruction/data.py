@@ -11,17 +11,15 @@ resumed run sees the same ones.
 
 from __future__ import annotations
 
-import io
 from collections import OrderedDict
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, fields
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import pyarrow as pa
 import torch
-from PIL import Image
 from torch import Tensor
 from torch.utils.data import IterableDataset, get_worker_info
 
@@ -38,6 +36,7 @@ from pipelines.reconstruction.crop import (
     object_mask,
     to_ndc,
 )
+from pipelines.reconstruction.images import decode_png
 from schemas.conventions import check_split
 
 RENDER, SAMPLES = "render", "recon_samples"
@@ -49,11 +48,6 @@ SAMPLE_COLUMNS = ["source_sha256", "radius", "query_points", "occupancy", "surfa
                   "surface_rgb"]
 # Tags keep the seed sequences of the random choices apart (see pipelines.data.stream).
 _ORDER, _BUFFER, _BATCH = 11, 12, 13
-
-
-def decode_png(data: bytes) -> np.ndarray:
-    """An 8-bit image from PNG bytes."""
-    return np.asarray(Image.open(io.BytesIO(data)))
 
 
 def camera_from_row(row: dict[str, Any]) -> Camera:
@@ -114,37 +108,64 @@ class ReconIndex:
         return sum(len(g.rows) for g in self.groups)
 
 
-def index_views(render_dir: Path, split: str, views: str = "orthographic",
-                samples_dir: Path | None = None) -> ReconIndex:
-    """Check every shard's contract and list the views of `split` (orthographic ones only
-    unless `views` is "all") whose mesh has a samples row; samples default to the sibling
-    `recon_samples` folder."""
-    check_split(split)
-    render_shards = find_shards(render_dir, RENDER, "datagen render")
-    samples_dir = samples_dir or Path(render_dir).parent / SAMPLES
+def _sample_rows(samples_dirs: list[Path]) -> dict[str, tuple[str | Path, int, int]]:
+    """Where each mesh's `recon_samples` row lives, by its source hash."""
     samples: dict[str, tuple[str | Path, int, int]] = {}
-    for path in find_shards(samples_dir, SAMPLES, "datagen render"):
-        file = open_shard(path)
-        schemas.check_version(file.schema_arrow, SAMPLES, where=str(path))
-        for group in range(file.num_row_groups):
-            shas = file.read_row_group(group, columns=["source_sha256"]).column(0).to_pylist()
-            samples.update({sha: (path, group, row) for row, sha in enumerate(shas)})
+    for samples_dir in samples_dirs:
+        for path in find_shards(samples_dir, SAMPLES, "datagen render"):
+            file = open_shard(path)
+            schemas.check_version(file.schema_arrow, SAMPLES, where=str(path))
+            for group in range(file.num_row_groups):
+                shas = file.read_row_group(group, columns=["source_sha256"]).column(0)
+                samples.update({sha: (path, group, row)
+                                for row, sha in enumerate(shas.to_pylist())})
+    return samples
+
+
+def index_views(render_dirs: Path | Sequence[Path], split: str, views: str = "orthographic",
+                samples_dir: Path | None = None, need_samples: bool = True) -> ReconIndex:
+    """Check every shard's contract and list the views of `split` (orthographic ones only
+    unless `views` is "all") of one or more `DATA/render` folders; with `need_samples`, only
+    views whose mesh has a samples row (samples default to each sibling `recon_samples`)."""
+    check_split(split)
+    dirs = [Path(render_dirs)] if isinstance(render_dirs, str | Path) else list(render_dirs)
+    shards = [shard for d in dirs for shard in find_shards(d, RENDER, "datagen render")]
+    samples = {}
+    if need_samples:
+        samples = _sample_rows([samples_dir] if samples_dir else
+                               [Path(d).parent / SAMPLES for d in dirs])
     groups = []
-    for path in render_shards:
+    for path in shards:
         file = open_shard(path)
         schemas.check_version(file.schema_arrow, RENDER, where=str(path))
         for group in range(file.num_row_groups):
             table = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
             rows = tuple(i for i, r in enumerate(table) if r["split"] == split
                          and (views == "all" or r["projection"] == views)
-                         and r["source_sha256"] in samples)
+                         and (not need_samples or r["source_sha256"] in samples))
             if rows:
                 groups.append(ViewGroup(path, group, rows))
     return ReconIndex(tuple(groups), samples)
 
 
+class TensorFields:
+    """Moving a dataclass batch's tensor fields (other fields stay as they are)."""
+
+    def _map(self, fn: Callable[[Tensor], Tensor]) -> Any:
+        return type(self)(**{f.name: fn(v) if isinstance(v := getattr(self, f.name), Tensor)
+                             else v for f in fields(self)})  # type: ignore[arg-type]
+
+    def to(self, device: torch.device | str) -> Any:
+        """The batch on `device`."""
+        return self._map(lambda t: t.to(device, non_blocking=True))
+
+    def pin_memory(self) -> Any:
+        """The batch in pinned host memory (DataLoader calls this with pin_memory=True)."""
+        return self._map(lambda t: t.pin_memory())
+
+
 @dataclass
-class ReconBatch:
+class ReconBatch(TensorFields):
     """Views (B) with their inputs (B, 4, S, S), query points (B, N, 3) in each view's
     normalized frame with occupancy (B, N), and texture points (B, M, 3) with RGB (B, M, 3)."""
 
@@ -154,18 +175,6 @@ class ReconBatch:
     occupancy: Tensor
     surface: Tensor
     colours: Tensor
-
-    def _map(self, fn: Callable[[Tensor], Tensor]) -> ReconBatch:
-        return ReconBatch(**{f.name: fn(v) if isinstance(v := getattr(self, f.name), Tensor)
-                             else v for f in fields(self)})
-
-    def to(self, device: torch.device | str) -> ReconBatch:
-        """The batch on `device`."""
-        return self._map(lambda t: t.to(device, non_blocking=True))
-
-    def pin_memory(self) -> ReconBatch:
-        """The batch in pinned host memory (DataLoader calls this with pin_memory=True)."""
-        return self._map(lambda t: t.pin_memory())
 
 
 class _Rows:
@@ -252,32 +261,63 @@ def view_example(view: dict[str, Any], samples: dict[str, Any], size: int, margi
     }
 
 
+class ViewExamples(Protocol):
+    """How a reconstructor turns a view (and its mesh's samples row) into training arrays and
+    stacks them into its batch type."""
+
+    view_columns: list[str]
+    needs_samples: bool
+
+    def __call__(self, view: dict[str, Any], samples: dict[str, Any] | None,
+                 rng: np.random.Generator) -> dict[str, np.ndarray]: ...
+
+    def batch(self, sample_ids: list[str], arrays: dict[str, Tensor]) -> Any: ...
+
+
+@dataclass(frozen=True)
+class PointExamples:
+    """PIFu's examples: a view's input and its points (see `view_example`)."""
+
+    size: int
+    margin: float
+    draws: PointDraws
+    view_columns: list[str] = field(default_factory=lambda: list(VIEW_COLUMNS))
+    needs_samples: bool = True
+
+    def __call__(self, view: dict[str, Any], samples: dict[str, Any] | None,
+                 rng: np.random.Generator) -> dict[str, np.ndarray]:
+        return view_example(view, samples or {}, self.size, self.margin, self.draws, rng)
+
+    def batch(self, sample_ids: list[str], arrays: dict[str, Tensor]) -> ReconBatch:
+        return ReconBatch(sample_ids, *(arrays[k] for k in ("image", "points", "occupancy",
+                                                            "surface", "colours")))
+
+
 class ReconStream(IterableDataset):
     """Batches of one split's views, for a DataLoader with `batch_size=None`.
 
     Parameters
     ----------
-    render_dir
-        `DATA/render`; the samples are read from the sibling `DATA/recon_samples`.
+    render_dirs
+        One or more `DATA/render` folders; samples, where the examples need them, are read
+        from each sibling `DATA/recon_samples`.
     split, views
         Which views (see `index_views`).
-    size, margin
-        The network input's side and the crop margin (the model config's).
-    draws
-        Points per view and texture jitter.
+    examples
+        What a view becomes (`PointExamples` for PIFu, `LayerExamples` for the layers).
     batch_size, seed, shuffle, shuffle_buffer
         Views per batch; the seed of every order and draw; shuffling of row groups, views
         and a buffer of this many views (without shuffling, the order of the shards).
     """
 
-    def __init__(self, render_dir: Path, split: str, size: int, margin: float,
-                 draws: PointDraws, batch_size: int, seed: int = 0, shuffle: bool = True,
+    def __init__(self, render_dirs: Path | Sequence[Path], split: str, examples: ViewExamples,
+                 batch_size: int, seed: int = 0, shuffle: bool = True,
                  shuffle_buffer: int = 64, views: str = "orthographic") -> None:
         super().__init__()
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
-        self.index = index_views(render_dir, split, views)
-        self.size, self.margin, self.draws = size, margin, draws
+        self.index = index_views(render_dirs, split, views, need_samples=examples.needs_samples)
+        self.examples = examples
         self.batch_size, self.seed = batch_size, seed
         self.shuffle, self.shuffle_buffer = shuffle, max(1, shuffle_buffer)
         self.epoch, self.skip = 0, 0
@@ -300,7 +340,7 @@ class ReconStream(IterableDataset):
         """Batches per epoch (the same every epoch)."""
         return len(self.epoch_batches(0))
 
-    def __iter__(self) -> Iterator[ReconBatch]:
+    def __iter__(self) -> Iterator[Any]:
         info = get_worker_info()
         worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
         batches = self.epoch_batches(self.epoch)
@@ -310,12 +350,14 @@ class ReconStream(IterableDataset):
             rng = np.random.default_rng([_BATCH, self.seed, self.epoch, b])
             examples, ids = [], []
             for g, r in batches[b]:
-                view = views.get((groups[g].path, groups[g].index), VIEW_COLUMNS)[r]
-                path, group, row = self.index.samples[view["source_sha256"]]
-                mesh = samples.get((path, group), SAMPLE_COLUMNS)[row]
-                examples.append(view_example(view, mesh, self.size, self.margin, self.draws,
-                                             rng))
+                view = views.get((groups[g].path, groups[g].index),
+                                 self.examples.view_columns)[r]
+                mesh = None
+                if self.examples.needs_samples:
+                    path, group, row = self.index.samples[view["source_sha256"]]
+                    mesh = samples.get((path, group), SAMPLE_COLUMNS)[row]
+                examples.append(self.examples(view, mesh, rng))
                 ids.append(view["sample_id"])
-            yield ReconBatch(ids, *(torch.from_numpy(np.stack([e[k] for e in examples]))
-                                    for k in ("image", "points", "occupancy", "surface",
-                                              "colours")))
+            yield self.examples.batch(ids, {key: torch.from_numpy(np.stack([e[key] for e in
+                                                                            examples]))
+                                            for key in examples[0]})

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import trimesh
+from torch import nn
 from tqdm import tqdm
 
 from datagen.geometry.cameras import Camera
@@ -31,7 +32,6 @@ from pipelines.reconstruction.data import (
 )
 from pipelines.reconstruction.figures import Example
 from pipelines.reconstruction.metrics import METRICS, reconstruction_metrics
-from pipelines.reconstruction.model import ReconModel
 from pipelines.reconstruction.reconstruct import reconstruct_surface
 
 PER_VIEW_COLUMNS = ("sample_id", "mesh_id", "view", "chamfer", "p2s", "iou", "radius", "error")
@@ -68,7 +68,7 @@ def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, 
                            process=False)
 
 
-def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
+def evaluate_views(render_dir: Path, meshes_dir: Path, model: nn.Module, *,
                    split: str = "test", views: str = "orthographic", resolution: int = 128,
                    max_views: int | None = None, seed: int = 0, keep: int = 0,
                    progress: bool = True) -> tuple[list[dict[str, Any]], list[Example]]:
@@ -94,15 +94,15 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: ReconModel, *,
         row = {"sample_id": view["sample_id"], "mesh_id": view["mesh_id"], "view": view["view"],
                "radius": samples["radius"], "error": ""}
         try:
-            mesh, framing, _, box = reconstruct_surface(image, None, model,
-                                                        resolution=resolution)
+            surface = reconstruct_surface(image, None, model, resolution=resolution)
         except ValueError as exc:
             rows.append({**row, **dict.fromkeys(METRICS, float("nan")), "error": str(exc)})
             continue
         if len(examples) < keep:
-            examples.append(Example(image, mesh, framing))
+            examples.append(Example(image, surface.mesh, surface.camera))
         scores = reconstruction_metrics(
-            in_view_frame(mesh, view, framing, box, model.config.image_size), meshes[source],
+            in_view_frame(surface.mesh, view, surface.camera, surface.box,
+                          model.config.image_size), meshes[source],
             np.asarray(samples["query_points"]).reshape(-1, 3), np.asarray(samples["occupancy"]),
             np.random.default_rng([seed, position]))
         rows.append({**row, **scores})

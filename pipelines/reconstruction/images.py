@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -21,3 +22,8 @@ def read_image(path: Path, mode: str | None = None) -> np.ndarray:
             return np.asarray(image.convert(mode))
     except (UnidentifiedImageError, OSError) as exc:
         raise ValueError(f"cannot read image {path}: {exc}") from exc
+
+
+def decode_png(data: bytes) -> np.ndarray:
+    """An 8-bit image from PNG bytes (a render shard's image, mask or layer column)."""
+    return np.asarray(Image.open(io.BytesIO(data)))

@@ -1,4 +1,7 @@
-"""Training the reconstructor from `datagen render` shards (`train recon`), on one device.
+"""Training a reconstructor from `datagen render` shards (`train recon`), on one device.
+
+Both reconstructors share this loop; a `Recipe` says what differs: the model, what a view
+becomes (`ViewExamples`), the loss and its logged terms.
 
 The run directory and its habits are the Laplacian trainer's: `last.pt` (every
 `checkpoint_every` steps, at epoch ends, on SIGINT/SIGTERM and at `max_steps`), `best.pt`
@@ -7,17 +10,19 @@ Checkpoints are weights-only; resuming restores parameters, optimizer, schedule,
 the position in the epoch's fixed batch order, so a resumed run ends with the same parameters
 as one that never stopped (bit for bit on the CPU).
 
-The loss is PIFu's occupancy term (binary cross-entropy on every stack's logits, intermediate
+PIFu's loss is its occupancy term (binary cross-entropy on every stack's logits, intermediate
 supervision) plus `lambda_texture` times Tex-PIFu's L1 on RGB at the texture points, whose
-gradient stops at the shape features.
+gradient stops at the shape features. The layered model's is `layer_loss.layer_loss`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, replace
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -27,8 +32,22 @@ from tqdm import tqdm
 
 from pipelines.laplacian.checkpoints import check_same_config
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, save_recon_checkpoint
-from pipelines.reconstruction.config import ReconModelConfig, ReconTrainConfig
-from pipelines.reconstruction.data import PointDraws, ReconBatch, ReconStream
+from pipelines.reconstruction.config import (
+    LayeredModelConfig,
+    LayeredTrainConfig,
+    ReconModelConfig,
+    ReconTrainConfig,
+)
+from pipelines.reconstruction.data import (
+    PointDraws,
+    PointExamples,
+    ReconBatch,
+    ReconStream,
+    ViewExamples,
+)
+from pipelines.reconstruction.layer_loss import layer_loss
+from pipelines.reconstruction.layer_targets import LayerExamples
+from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel
 from pipelines.training.config import RunOptions
 from pipelines.training.control import (
@@ -42,11 +61,12 @@ from pipelines.training.control import (
 )
 from pipelines.training.logging import MetricsLog
 
-RECON_LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_occupancy", "loss_texture", "iou",
-                    "lr", "views_per_s", "elapsed_s")
+RUN_LOG_FIELDS = ("epoch", "step", "phase")
+TIMING_LOG_FIELDS = ("lr", "views_per_s", "elapsed_s")
 
 
-def recon_loss(model: ReconModel, batch: ReconBatch, lambda_texture: float) -> dict[str, Tensor]:
+def recon_loss(model: ReconModel, batch: ReconBatch, config: ReconTrainConfig,
+               generator: torch.Generator | None = None) -> dict[str, Tensor]:
     """Loss terms of a batch and the occupancy IoU of the last stack at its query points."""
     features = model.encode(batch.images)
     logits = model.occupancy_logits(features, batch.points)
@@ -56,37 +76,77 @@ def recon_loss(model: ReconModel, batch: ReconBatch, lambda_texture: float) -> d
     inside, truth = logits[-1].detach() > 0, batch.occupancy > 0.5
     union = (inside | truth).sum()
     iou = (inside & truth).sum() / union if union > 0 else torch.ones(())
-    return {"loss": occupancy + lambda_texture * texture, "loss_occupancy": occupancy,
+    return {"loss": occupancy + config.lambda_texture * texture, "loss_occupancy": occupancy,
             "loss_texture": texture, "iou": iou.float()}
 
 
+@dataclass(frozen=True)
+class Recipe:
+    """What one reconstructor brings to the shared loop: its model, its examples, its loss
+    (model, batch, train config, generator of the loss's own draws) and the terms it logs."""
+
+    build: Callable[[Any], nn.Module]
+    examples: Callable[[Any, Any, float], ViewExamples]
+    loss: Callable[[nn.Module, Any, Any, torch.Generator], dict[str, Tensor]]
+    terms: tuple[str, ...]
+
+
+def _point_examples(model_config: ReconModelConfig, config: ReconTrainConfig,
+                    jitter: float) -> PointExamples:
+    draws = PointDraws(config.query_points, config.surface_points, config.surface_jitter,
+                       jitter)
+    return PointExamples(model_config.image_size, model_config.crop_margin, draws)
+
+
+def _layer_examples(model_config: LayeredModelConfig, config: LayeredTrainConfig,
+                    jitter: float) -> LayerExamples:
+    return LayerExamples(model_config.image_size, model_config.crop_margin,
+                         model_config.output_size, jitter)
+
+
+RECIPES: dict[type, Recipe] = {
+    ReconModelConfig: Recipe(ReconModel, _point_examples, recon_loss,
+                             ("loss", "loss_occupancy", "loss_texture", "iou")),
+    LayeredModelConfig: Recipe(LayeredModel, _layer_examples, layer_loss,
+                               ("loss", "loss_depth", "loss_hit", "loss_gradient",
+                                "loss_chamfer", "loss_albedo", "iou")),
+}
+
+
+def _loss_generator(seed: int, step: int) -> torch.Generator:
+    """The loss's own draws for one step (fixed by seed and step, so a resumed run repeats
+    them)."""
+    return torch.Generator().manual_seed(seed * 1_000_003 + step)
+
+
 @torch.no_grad()
-def evaluate_recon(model: ReconModel, loader: DataLoader, lambda_texture: float,
+def evaluate_recon(model: nn.Module, recipe: Recipe, loader: DataLoader, config: Any,
                    device: torch.device) -> dict[str, float]:
     """Loss terms and IoU averaged over a split's views."""
     model.eval()
     sums: dict[str, float] = {}
     views = 0
-    for batch in loader:
+    for position, batch in enumerate(loader):
         batch = batch.to(device)
-        for key, value in recon_loss(model, batch, lambda_texture).items():
+        terms = recipe.loss(model, batch, config, _loss_generator(config.seed, position))
+        for key, value in terms.items():
             sums[key] = sums.get(key, 0.0) + float(value) * len(batch.sample_ids)
         views += len(batch.sample_ids)
     return {k: v / max(views, 1) for k, v in sums.items()}
 
 
-def _streams(shards: Path, model_config: ReconModelConfig,
-             config: ReconTrainConfig) -> tuple[ReconStream, ReconStream | None]:
-    draws = PointDraws(config.query_points, config.surface_points, config.surface_jitter)
-    common = dict(render_dir=shards, size=model_config.image_size,
-                  margin=model_config.crop_margin, batch_size=config.batch_size,
-                  seed=config.seed, views=config.views)
+def _streams(shards: Path | Sequence[Path], recipe: Recipe, model_config: Any,
+             config: Any) -> tuple[ReconStream, ReconStream | None]:
+    common = dict(render_dirs=shards, batch_size=config.batch_size, seed=config.seed,
+                  views=config.views)
     train_stream = ReconStream(split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
-                               draws=replace(draws, crop_jitter=config.crop_jitter), **common)
+                               examples=recipe.examples(model_config, config,
+                                                        config.crop_jitter), **common)
     if train_stream.index.n_views == 0:
         raise ValueError(f"no {config.views} train views in {shards} (render with "
                          "`--projection orthographic`, or train with --views all)")
-    val_stream = ReconStream(split="val", shuffle=False, draws=draws, **common)
+    val_stream = ReconStream(split="val", shuffle=False,
+                             examples=recipe.examples(model_config, config, 0.0), **common)
     return train_stream, val_stream if val_stream.index.n_views else None
 
 
@@ -95,12 +155,12 @@ def _loader(stream: ReconStream, options: RunOptions) -> DataLoader:
                       pin_memory=options.device == "cuda")
 
 
-def _step(model: ReconModel, optimizer: torch.optim.Optimizer,
-          schedule: torch.optim.lr_scheduler.LRScheduler, batch: ReconBatch,
-          config: ReconTrainConfig) -> dict[str, float]:
+def _step(model: nn.Module, recipe: Recipe, optimizer: torch.optim.Optimizer,
+          schedule: torch.optim.lr_scheduler.LRScheduler, batch: Any, config: Any,
+          step: int) -> dict[str, float]:
     """One optimizer step; returns the batch's terms as floats."""
     model.train()
-    terms = recon_loss(model, batch, config.lambda_texture)
+    terms = recipe.loss(model, batch, config, _loss_generator(config.seed, step))
     optimizer.zero_grad(set_to_none=True)
     terms["loss"].backward()
     if config.grad_clip > 0:
@@ -110,17 +170,19 @@ def _step(model: ReconModel, optimizer: torch.optim.Optimizer,
     return {key: float(value.detach()) for key, value in terms.items()}
 
 
-def _initial_weights(path: Path, model_config: ReconModelConfig) -> dict[str, Tensor]:
+def _initial_weights(path: Path, model_config: Any) -> dict[str, Tensor]:
     """The weights of the checkpoint a fine-tuning run starts from, checked to fit."""
     state = load_recon_checkpoint(path)
     check_same_config(state["model_config"], model_config, "reconstructor model", path)
     return state["model"]
 
 
-def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
-                config: ReconTrainConfig, options: RunOptions | None = None) -> TrainSummary:
-    """Train (or resume) a reconstructor on the views of `shards` (`DATA/render`); see the
-    module docstring for the run directory."""
+def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, config: Any,
+                options: RunOptions | None = None) -> TrainSummary:
+    """Train (or resume) the reconstructor `model_config` names (PIFu's or the layered
+    model's config) on the views of one or more `DATA/render` folders; see the module
+    docstring for the run directory."""
+    recipe = RECIPES[type(model_config)]
     options = options or RunOptions()
     out, device = Path(out), torch.device(options.device)
     last, best = out / "last.pt", out / "best.pt"
@@ -131,12 +193,12 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
     if checkpoint is not None:
         check_same_config(checkpoint["model_config"], model_config, "reconstructor model", last)
         check_same_config(checkpoint["train_config"], config, "reconstructor training", last)
-    train_stream, val_stream = _streams(shards, model_config, config)
+    train_stream, val_stream = _streams(shards, recipe, model_config, config)
     out.mkdir(parents=True, exist_ok=True)
     steps_per_epoch = train_stream.batches_per_epoch()
 
     torch.manual_seed(config.seed)
-    model = ReconModel(model_config).to(device)
+    model = recipe.build(model_config).to(device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr,
                                  weight_decay=config.weight_decay)
     schedule = torch.optim.lr_scheduler.PolynomialLR(
@@ -151,7 +213,7 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
         progress = Progress(**checkpoint["progress"])
         set_rng_state(checkpoint["rng"])
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
-                     columns=RECON_LOG_FIELDS)
+                     columns=(*RUN_LOG_FIELDS, *recipe.terms, *TIMING_LOG_FIELDS))
     summary = TrainSummary(progress)
     started = time.perf_counter()
 
@@ -179,7 +241,8 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
             sums: dict[str, float] = {}
             count, tick = 0, time.perf_counter()
             for batch in _loader(train_stream, options):
-                terms = _step(model, optimizer, schedule, batch.to(device), config)
+                terms = _step(model, recipe, optimizer, schedule, batch.to(device), config,
+                              progress.global_step)
                 progress.step_in_epoch += 1
                 progress.global_step += 1
                 for key, value in terms.items():
@@ -204,8 +267,8 @@ def train_recon(shards: Path, out: Path, model_config: ReconModelConfig,
             if count:
                 summary.train = log_train(sums, count, tick)
             if val_stream is not None:
-                summary.val = evaluate_recon(model, _loader(val_stream, options),
-                                             config.lambda_texture, device)
+                summary.val = evaluate_recon(model, recipe, _loader(val_stream, options),
+                                             config, device)
                 log.write({"epoch": progress.epoch, "step": progress.global_step,
                            "phase": "val", **summary.val,
                            "elapsed_s": time.perf_counter() - started})

@@ -2,15 +2,19 @@
 
 The image is cropped to its mask exactly as training cropped renders, and seen through
 `framing_camera`, the orthographic camera framed on the mask (the image needs no camera).
-Occupancy is evaluated on a grid over the crop's normalized cube [-1, 1]^3 (coarse to fine:
-the network runs at full resolution only near the coarse surface), marching cubes
-(scikit-image) turns it into a mesh, fTetWild fills the mesh, and its vertices with texture
-colours are the point cloud: the distribution the Laplacian network was trained on.
+The layered model predicts peeled depth layers whose inside is meshed by marching cubes
+(`layered_surface`); PIFu's occupancy is evaluated on a grid over the crop's normalized cube
+[-1, 1]^3 (coarse to fine: the network runs at full resolution only near the coarse surface)
+and meshed the same way. The surface is decimated, fTetWild fills it, and its vertices are
+the point cloud: the distribution the Laplacian network was trained on. The front-most depth
+at every mask pixel (`front_depth`) lets every pixel of the mask be a handle and lets image
+deformation move the input's own pixels.
 """
 
 from __future__ import annotations
 
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,22 +22,31 @@ import numpy as np
 import torch
 import trimesh
 from scipy import ndimage
+from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 from datagen.geometry.cameras import Camera
 from datagen.geometry.errors import InputError
+from datagen.geometry.raycast import peel
 from datagen.geometry.tetwild import PRESETS, tetrahedralize
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, model_from_state
 from pipelines.reconstruction.crop import (
     CropBox,
     crop_box,
     crop_camera,
+    crop_image,
     framing_camera,
     from_ndc,
     object_mask,
     to_ndc,
 )
 from pipelines.reconstruction.data import network_input
+from pipelines.reconstruction.layered_model import LayeredModel
+from pipelines.reconstruction.layered_surface import (
+    layer_point_colours,
+    layered_surface,
+    predict_layers,
+)
 from pipelines.reconstruction.model import ImageFeatures, ReconModel
 from pipelines.shipped_models import SHIPPED_TET_QUALITY
 from schemas.conventions import to_unit_sphere
@@ -43,6 +56,9 @@ LEVEL = 0.5
 # at full resolution only within one coarse cell of a coarse sign change.
 COARSE_FACTOR, MIN_COARSE = 4, 16
 CHUNK = 65536
+# Triangles the surface is decimated to before fTetWild: the marching-cubes surface has ~100k,
+# and fTetWild's time grows with them while its output (about 2-3k vertices) does not.
+DECIMATED_FACES = 8000
 
 
 @dataclass
@@ -64,6 +80,11 @@ class Reconstruction:
         (H, W) bool, the object's mask in the input image.
     box
         The square crop of the image the network saw.
+    front_depth
+        (H, W) z-depth in `camera` of the front-most surface at every pixel of `mask` (inf
+        elsewhere): where a mask pixel's surface point lies.
+    surface_colours
+        RGB in [0, 1] (n, 3) at world points (n, 3) of the reconstruction, hidden parts too.
     """
 
     mesh: trimesh.Trimesh
@@ -72,9 +93,23 @@ class Reconstruction:
     camera: Camera
     mask: np.ndarray
     box: CropBox
+    front_depth: np.ndarray
+    surface_colours: Callable[[np.ndarray], np.ndarray]
 
 
-def load_reconstructor(path: Path | str) -> ReconModel:
+@dataclass(frozen=True)
+class Surface:
+    """A reconstructed surface before points are drawn: the mesh (world frame of `camera`),
+    the framing camera, the boolean mask, the crop and colours at world points."""
+
+    mesh: trimesh.Trimesh
+    camera: Camera
+    mask: np.ndarray
+    box: CropBox
+    colours: Callable[[np.ndarray], np.ndarray]
+
+
+def load_reconstructor(path: Path | str) -> ReconModel | LayeredModel:
     """The reconstructor of a `train recon` checkpoint, in eval mode on the CPU; a one-line
     ValueError for a missing, corrupt or foreign file."""
     return model_from_state(load_recon_checkpoint(Path(path)))
@@ -160,13 +195,9 @@ def occupancy_grid(model: ReconModel, features: ImageFeatures, resolution: int) 
     return fine
 
 
-def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: ReconModel, *,
-                        resolution: int = 128) -> tuple[trimesh.Trimesh, Camera, np.ndarray,
-                                                        CropBox]:
-    """The marching-cubes surface (world frame of the returned framing camera), the camera,
-    the boolean mask and the crop; ValueError when the field has no surface."""
-    if resolution < 8:
-        raise ValueError("the grid resolution must be at least 8")
+def _pifu_surface(image: np.ndarray, mask: np.ndarray | None, model: ReconModel,
+                  resolution: int) -> Surface:
+    """PIFu's marching-cubes surface and its texture branch's colours."""
     features, box, binary = encode_image(model, image, mask)
     field = occupancy_grid(model, features, resolution)
     if not (field.min() < LEVEL < field.max()):
@@ -180,15 +211,52 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
     mesh = trimesh.Trimesh(from_ndc(ndc, cropped, camera.distance), faces)
     if mesh.volume < 0:
         mesh.invert()
-    return mesh, camera, binary, box
+    return Surface(mesh, camera, binary, box,
+                   lambda points: texture(model, image, camera, points, mask=mask))
 
 
-def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast") -> np.ndarray:
+def _layered_surface(image: np.ndarray, mask: np.ndarray | None,
+                     model: LayeredModel) -> Surface:
+    """The layers' marching-cubes surface and colours from the nearest layer pixel, its albedo
+    scaled per channel to the input's brightness (albedo carries no shading)."""
+    premultiplied, coverage = image_layers(image, mask)
+    binary = coverage > 0.5
+    box = crop_box(binary, model.config.crop_margin)
+    pixels = network_input(premultiplied, coverage, box, model.config.image_size)
+    layers = predict_layers(model, pixels, coverage, box)
+    camera = framing_camera(*binary.shape, box)
+    cropped = crop_camera(camera, box, model.config.image_size)
+    mesh = layered_surface(layers, cropped, camera.distance)
+    points, albedo = layer_point_colours(layers, cropped, camera.distance)
+    shown = crop_image(premultiplied / 255.0, box, layers.depth.shape[-1])
+    front = layers.exists[0]
+    gain = np.median(shown[front], axis=0) / np.maximum(np.median(layers.albedo[0][front],
+                                                                  axis=0), 1e-3)
+    colours = np.clip(albedo * np.clip(gain, 0.25, 4.0), 0.0, 1.0)
+    tree = cKDTree(points)
+    return Surface(mesh, camera, binary, box, lambda queries: colours[tree.query(queries)[1]])
+
+
+def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None,
+                        model: ReconModel | LayeredModel, *, resolution: int = 128) -> Surface:
+    """The reconstructed surface of an image's object (see `Surface`); ValueError when there
+    is none. `resolution` is PIFu's grid (the layered model meshes its own output grid)."""
+    if resolution < 8:
+        raise ValueError("the grid resolution must be at least 8")
+    if isinstance(model, LayeredModel):
+        return _layered_surface(image, mask, model)
+    return _pifu_surface(image, mask, model, resolution)
+
+
+def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast",
+                 faces: int | None = DECIMATED_FACES) -> np.ndarray:
     """fTetWild's vertices (n, 3) of a surface with a `datagen supervise` preset, computed on
-    the unit-sphere-normalized surface as supervision does, in the surface's frame; a failure
-    is a ValueError."""
+    the unit-sphere-normalized surface as supervision does, in the surface's frame, after
+    decimating it to about `faces` triangles (None: as it is); a failure is a ValueError."""
     if quality not in PRESETS:
         raise ValueError(f"unknown tet quality {quality!r}; choose one of {sorted(PRESETS)}")
+    if faces is not None and len(mesh.faces) > faces:
+        mesh = decimate(mesh, faces)
     normalized, center, scale = to_unit_sphere(mesh.vertices)
     with tempfile.TemporaryDirectory(prefix="popout-tets-") as scratch:
         try:
@@ -199,22 +267,47 @@ def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast") -> np.ndarray:
     return tets.vertices * scale + center
 
 
+def decimate(mesh: trimesh.Trimesh, faces: int) -> trimesh.Trimesh:
+    """The mesh simplified to about `faces` triangles by quadric edge collapse (Open3D)."""
+    import open3d as o3d
+
+    source = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices),
+                                       o3d.utility.Vector3iVector(mesh.faces))
+    simple = source.simplify_quadric_decimation(target_number_of_triangles=faces)
+    return trimesh.Trimesh(np.asarray(simple.vertices), np.asarray(simple.triangles))
+
+
+def front_depth(mesh: trimesh.Trimesh, camera: Camera, mask: np.ndarray) -> np.ndarray:
+    """(H, W) z-depth of the mesh's front-most surface at every mask pixel (inf off the
+    mask): ray-cast where the mesh covers the pixel, else the nearest covered pixel's."""
+    first = peel(np.asarray(mesh.vertices), np.asarray(mesh.faces), camera, 1)
+    depth, covered = first.depth[0].astype(np.float64), first.valid[0]
+    if not covered.any():
+        raise ValueError("the reconstructed surface covers no pixel of the image")
+    _, (rows, columns) = ndimage.distance_transform_edt(~covered, return_indices=True)
+    return np.where(mask, depth[rows, columns], np.inf)
+
+
 def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.ndarray, *,
             mask: np.ndarray | None = None) -> np.ndarray:
-    """RGB in [0, 1] (n, 3) of the texture branch at world points seen by `camera` in `image`
-    (any points: hidden parts too). The crop comes from the image's mask (alpha or `mask`),
-    as in `reconstruct`; depth is taken relative to `camera.distance`, as in training."""
+    """RGB in [0, 1] (n, 3) of PIFu's texture branch at world points seen by `camera` in
+    `image` (any points: hidden parts too). The crop comes from the image's mask (alpha or
+    `mask`), as in `reconstruct`; depth is taken relative to `camera.distance`, as in
+    training."""
     features, box, _ = encode_image(model, image, mask)
     cropped = crop_camera(camera, box, model.config.image_size)
     ndc = to_ndc(np.asarray(points, dtype=np.float64), cropped, camera.distance)
     return np.clip(_run(model, features, ndc, "colours"), 0.0, 1.0)
 
 
-def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: ReconModel, *,
-                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
+def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: ReconModel | LayeredModel,
+                *, resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
     """Reconstruct the object of an (H, W, 3|4) uint8 image (the alpha channel or `mask` is
-    the object): surface, tet-vertex point cloud with colours, camera and mask."""
-    mesh, camera, binary, box = reconstruct_surface(image, mask, model, resolution=resolution)
-    points = tet_vertices(mesh, tet_quality)
-    colors = texture(model, image, camera, points, mask=mask)
-    return Reconstruction(mesh, points, colors, camera, binary, box)
+    the object): surface, tet-vertex point cloud with colours, camera, mask and the front
+    depth of every mask pixel."""
+    surface = reconstruct_surface(image, mask, model, resolution=resolution)
+    points = tet_vertices(surface.mesh, tet_quality)
+    return Reconstruction(surface.mesh, points, surface.colours(points), surface.camera,
+                          surface.mask, surface.box,
+                          front_depth(surface.mesh, surface.camera, surface.mask),
+                          surface.colours)

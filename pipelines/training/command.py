@@ -25,7 +25,8 @@ from schemas.options import Option, add_options, option_values
 class Trainer:
     """One network's trainer command: its name, the help of its --shards (and the type that
     parses it), its presets (name: (model config, training config)), its two config classes,
-    how to read a run's checkpoint, and which RunOptions flags apply (None: all)."""
+    how to read a run's checkpoint, which RunOptions flags apply (None: all), the preset a run
+starts from without --config, and how many --shards folders it takes (argparse's nargs)."""
 
     prog: str
     description: str
@@ -36,6 +37,8 @@ class Trainer:
     train_config: type
     load_checkpoint: Callable[[Path], dict[str, Any]]
     run_specs: Mapping[str, Option] | None = None
+    default_preset: str = "paper"
+    shards_nargs: str | None = None
 
 
 def trainer_parser(trainer: Trainer) -> argparse.ArgumentParser:
@@ -44,11 +47,12 @@ def trainer_parser(trainer: Trainer) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=trainer.prog, description=trainer.description,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--shards", type=trainer.shards_type, required=True,
-                        help=trainer.shards_help)
+                        nargs=trainer.shards_nargs, help=trainer.shards_help)
     parser.add_argument("--out", type=Path, required=True,
                         help="run folder: checkpoints last.pt/best.pt, metrics.csv")
     parser.add_argument("--config", choices=sorted(trainer.presets),
-                        help="preset to start from (default: paper; on --resume: the run's own)")
+                        help=f"preset to start from (default: {trainer.default_preset}; on "
+                             "--resume: the run's own)")
     add_options(parser.add_argument_group("model (overrides the preset)"), trainer.model_config,
                 override=True)
     add_options(parser.add_argument_group("training (overrides the preset)"),
@@ -61,12 +65,13 @@ def trainer_parser(trainer: Trainer) -> argparse.ArgumentParser:
 
 def start_configs(trainer: Trainer, args: argparse.Namespace) -> tuple[Any, Any]:
     """The (model, training) configs a run starts from before the flags given: on --resume
-    without --config the run's own (from its last.pt), else the preset (default "paper")."""
+    without --config the run's own (from its last.pt), else the preset (default: the
+    trainer's `default_preset`)."""
     if args.resume and args.config is None:
         state = trainer.load_checkpoint(args.out / "last.pt")
         return (trainer.model_config.from_dict(json.loads(state["model_config"])),
                 trainer.train_config.from_dict(json.loads(state["train_config"])))
-    return trainer.presets[args.config or "paper"]
+    return trainer.presets[args.config or trainer.default_preset]
 
 
 def with_flags(config: Any, args: argparse.Namespace, **extra: Any) -> Any:

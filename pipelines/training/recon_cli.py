@@ -1,13 +1,16 @@
-"""`train recon`: fit the pixel-aligned reconstructor to `datagen render` shards.
+"""`train recon`: fit an image reconstructor to `datagen render` shards.
 
-Renders for it are best made with `datagen render --projection orthographic` (the camera it
-is used with); the samples come from the sibling `recon_samples` folder of --shards.
+Two models (`--model`): "layers" (the default), a U-Net that predicts peeled depth layers from
+the renders' ray-cast layers, and "pifu", the pixel-aligned implicit function trained on the
+sibling `recon_samples` folder's labelled points. Render with `datagen render --projection
+orthographic` (the camera reconstructions are made with). `--shards` takes one or more
+DATA/render folders (bodies and creatures, say).
 
 Examples
 --------
-  train recon --shards DATA/render --out runs/recon --config cpu --threads 1
-  train recon --shards DATA/render --out runs/recon --resume
-  train recon --shards DATA/render --out runs/recon-paper --config paper --device cuda
+  train recon --shards DATA/render CREATURES/render --out runs/layers --threads 1
+  train recon --shards DATA/render --out runs/layers --resume
+  train recon --model pifu --shards DATA/render --out runs/recon --config cpu --threads 1
 """
 
 from __future__ import annotations
@@ -17,8 +20,16 @@ import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
-from pipelines.reconstruction.checkpoints import load_recon_checkpoint
-from pipelines.reconstruction.config import RECON_PRESETS, ReconModelConfig, ReconTrainConfig
+from pipelines.reconstruction.checkpoints import load_recon_checkpoint, model_name
+from pipelines.reconstruction.config import (
+    LAYERED_PRESETS,
+    MODELS,
+    RECON_PRESETS,
+    LayeredModelConfig,
+    LayeredTrainConfig,
+    ReconModelConfig,
+    ReconTrainConfig,
+)
 from pipelines.reconstruction.loop import train_recon
 from pipelines.training.command import (
     Trainer,
@@ -31,25 +42,45 @@ from pipelines.training.config import RunOptions
 from pipelines.training.control import TrainSummary
 from schemas.options import OPTION_KEY
 
-RECON_TRAINER = Trainer(
-    prog="train recon", description=__doc__ or "",
-    shards_help="DATA/render folder written by `datagen render`", shards_type=Path,
-    presets=RECON_PRESETS, model_config=ReconModelConfig, train_config=ReconTrainConfig,
-    load_checkpoint=load_recon_checkpoint,
-    # RunOptions' flags that mean something here (the sampling-plan switch is the Laplacian's).
-    run_specs={f.name: f.metadata[OPTION_KEY] for f in dataclasses.fields(RunOptions)
-               if OPTION_KEY in f.metadata and f.name != "plan_in_workers"})
+# RunOptions' flags that mean something here (the sampling-plan switch is the Laplacian's).
+_RUN_SPECS = {f.name: f.metadata[OPTION_KEY] for f in dataclasses.fields(RunOptions)
+              if OPTION_KEY in f.metadata and f.name != "plan_in_workers"}
+_COMMON = dict(prog="train recon", description=__doc__ or "",
+               shards_help="DATA/render folders written by `datagen render`", shards_type=Path,
+               shards_nargs="+", load_checkpoint=load_recon_checkpoint, run_specs=_RUN_SPECS)
+RECON_TRAINERS = {
+    "layers": Trainer(presets=LAYERED_PRESETS, model_config=LayeredModelConfig,
+                      train_config=LayeredTrainConfig, default_preset="cpu", **_COMMON),
+    "pifu": Trainer(presets=RECON_PRESETS, model_config=ReconModelConfig,
+                    train_config=ReconTrainConfig, **_COMMON),
+}
 
 
-def build_recon_parser() -> argparse.ArgumentParser:
-    """The `train recon` command line."""
-    return trainer_parser(RECON_TRAINER)
+def _model_choice(argv: Sequence[str]) -> str:
+    """The --model of a command line (parsed alone, before the model's own flags exist)."""
+    chooser = argparse.ArgumentParser(add_help=False)
+    chooser.add_argument("--model", choices=MODELS, default="layers")
+    return chooser.parse_known_args(argv)[0].model
 
 
-def resolve_recon_configs(args: argparse.Namespace) -> tuple[ReconModelConfig, ReconTrainConfig]:
+def build_recon_parser(model: str = "layers") -> argparse.ArgumentParser:
+    """The `train recon` command line of one model."""
+    parser = trainer_parser(RECON_TRAINERS[model])
+    parser.add_argument("--model", choices=MODELS, default="layers",
+                        help="layers: peeled depth layers (U-Net); pifu: implicit function")
+    return parser
+
+
+def resolve_recon_configs(args: argparse.Namespace) -> tuple[object, object]:
     """The preset (or, on --resume without --config, the run's own configs) plus the flags
-    given."""
-    model, fit = start_configs(RECON_TRAINER, args)
+    given; a resumed run of the other model is a one-line error."""
+    trainer = RECON_TRAINERS[args.model]
+    if args.resume and (args.out / "last.pt").exists():
+        held = model_name(load_recon_checkpoint(args.out / "last.pt"))
+        if held != args.model:
+            raise ValueError(f"{args.out / 'last.pt'} is a {held!r} reconstructor run; resume "
+                             f"it with --model {held}")
+    model, fit = start_configs(trainer, args)
     return with_flags(model, args), with_flags(fit, args)
 
 
@@ -60,9 +91,10 @@ def _describe(summary: TrainSummary) -> str:
 
 def recon_main(argv: Sequence[str]) -> int:
     """`train recon`; returns the exit status."""
-    args = build_recon_parser().parse_args(argv)
+    model = _model_choice(argv)
+    args = build_recon_parser(model).parse_args(argv)
 
     def fit(options: RunOptions) -> TrainSummary:
         return train_recon(args.shards, args.out, *resolve_recon_configs(args), options)
 
-    return run_trainer(RECON_TRAINER, args, fit, _describe)
+    return run_trainer(RECON_TRAINERS[model], args, fit, _describe)

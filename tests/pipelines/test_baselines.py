@@ -9,13 +9,9 @@ import pytest
 import trimesh
 
 from pipelines.deform.bbw import BBWConvergenceError
-from pipelines.deform.handles import farthest_point_handles
+from pipelines.deform.handles import farthest_point_handles, handle_vertices
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
-from pipelines.evaluation.baselines.reconstruction import (
-    handle_vertices,
-    reconstruct_tets,
-    tet_interpolation,
-)
+from pipelines.evaluation.baselines.reconstruction import reconstruct_tets, tet_interpolation
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
 from pipelines.evaluation.methods import BASELINES, SolverSettings
 from pipelines.evaluation.shapes import EvalShape

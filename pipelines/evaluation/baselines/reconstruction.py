@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 
 from datagen.geometry import InputError, TetParams, tet_operators
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
+from pipelines.deform.handles import handle_vertices
 from pipelines.evaluation.baselines import BaselineFailure, as_points
 from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 from pipelines.inference.assemble import energy_matrix
@@ -133,26 +134,6 @@ def surface_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray, method: str,
     tet_ids, bary = tet_interpolation(points, tet_V, tet_T)
     return TetReconstruction(method, points, tet_V, tet_T, energy_matrix(L, 1.0 / mass, eps),
                              _tet_components(len(tet_V), tet_T), tet_ids, bary)
-
-
-def handle_vertices(vertices: np.ndarray, handle_points: np.ndarray) -> np.ndarray:
-    """Distinct vertex per handle: the nearest one, or for a handle whose nearest vertex an
-    earlier handle already took, the nearest vertex not yet taken.
-
-    Handles are taken in order, so the earlier of two colliding handles keeps the vertex.
-    Requires no more handles than vertices.
-    """
-    count = len(handle_points)
-    _, near = cKDTree(vertices).query(handle_points, count)
-    near = np.asarray(near).reshape(count, count)
-    # A greedy first-free pick in handle order (no library does this): among a handle's
-    # `count` nearest vertices at most count - 1 are taken, so one is always free.
-    taken: set[int] = set()
-    chosen = np.empty(count, dtype=np.int64)
-    for k, row in enumerate(near):
-        chosen[k] = next(int(v) for v in row if int(v) not in taken)
-        taken.add(int(chosen[k]))
-    return chosen
 
 
 def tet_interpolation(points: np.ndarray, tet_V: np.ndarray,

@@ -69,8 +69,7 @@ def test_the_ground_truth_scores_zero_against_itself(scene: Scene, tmp_path: Pat
                "marching_cubes": lambda recon: marching_cubes_solver(recon, SETTINGS.solver,
                                                                      tmp_path),
                "broken": broken}
-    scores = score_view(scene.picture, scene.recon, truth, solvers, scene.hidden_colours(),
-                        SETTINGS, tmp_path)
+    scores = score_view(scene.picture, scene.recon, truth, solvers, SETTINGS, tmp_path)
     l1 = {row["method"]: row["weight_l1"] for row in scores.weight_rows}
     image = {row["method"]: row for row in scores.image_rows}
     assert l1["ground_truth"] == pytest.approx(0.0, abs=1e-9)

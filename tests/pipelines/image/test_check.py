@@ -10,7 +10,6 @@ from pipelines.evaluation.methods import SolverSettings
 from pipelines.image.check import ground_truth_deformation, image_scores
 from pipelines.image.deformation import deform_image
 from pipelines.image.pixel_handles import PixelHandles, handle_displacements, lift_handles
-from pipelines.image.raster import rasterize
 from pipelines.image.weights import marching_cubes_solver
 from tests.fixtures.scenes import render
 from tests.pipelines.image.conftest import Scene, albedo
@@ -42,11 +41,9 @@ def test_marching_cubes_weights_match_the_ground_truth_deformation(scene: Scene,
     targets[2] += [6, 0, 8]
     handles = PixelHandles(tmp_path / "h.txt", pixels, np.arange(1, len(pixels) + 1))
     ours = deform_image(scene.picture, scene.recon, handles, targets,
-                        lambda recon: marching_cubes_solver(recon, SETTINGS, tmp_path),
-                        scene.hidden_colours())
+                        lambda recon: marching_cubes_solver(recon, SETTINGS, tmp_path))
     recon = scene.recon
-    fragments = rasterize(recon.mesh.vertices, recon.mesh.faces, recon.camera)
-    indices, depths = lift_handles(handles, fragments, recon.camera, recon.points)
+    indices, depths = lift_handles(handles, recon.front_depth, recon.camera, recon.points)
     moved = ground_truth_deformation(recon.mesh, recon.points[indices],
                                      handle_displacements(pixels, targets, depths,
                                                           recon.camera), SETTINGS, tmp_path)

@@ -37,7 +37,7 @@ def _deform(scene: Scene, solver, targets: np.ndarray, picture: Picture | None =
     pixels = scene.pixels()
     handles = PixelHandles(Path("handles.txt"), pixels, np.arange(1, len(pixels) + 1))
     return deform_image(picture or scene.picture, scene.recon, handles, targets, solver,
-                        scene.hidden_colours(), frames)
+                        frames)
 
 
 def _centroid(mask: np.ndarray) -> np.ndarray:

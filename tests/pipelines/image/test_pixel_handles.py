@@ -7,15 +7,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from pipelines.deform.handle_files import HandleFileError
 from pipelines.image.pixel_handles import (
+    PixelHandles,
     handle_displacements,
     lift_handles,
     read_pixel_handles,
     read_pixel_targets,
 )
-from pipelines.image.raster import rasterize
 from tests.pipelines.image.conftest import Scene
 
 
@@ -52,8 +53,7 @@ def test_targets_need_one_line_per_handle(tmp_path: Path) -> None:
 def test_handles_lift_to_the_front_surface(scene: Scene, tmp_path: Path) -> None:
     recon = scene.recon
     handles = read_pixel_handles(_write(tmp_path / "h.txt", scene.pixels()), recon.mask)
-    fragments = rasterize(recon.mesh.vertices, recon.mesh.faces, recon.camera)
-    indices, depths = lift_handles(handles, fragments, recon.camera, recon.points)
+    indices, depths = lift_handles(handles, recon.front_depth, recon.camera, recon.points)
     # Every handle sits on the front of the cross (x = 0.3), not on its back (x = -0.3).
     assert np.allclose(depths, recon.camera.distance - 0.3, atol=0.02)
     assert np.abs(recon.points[indices] - scene.handle_points).max() < 0.1
@@ -64,7 +64,7 @@ def test_handles_lift_to_the_front_surface(scene: Scene, tmp_path: Path) -> None
     close = read_pixel_handles(_write(tmp_path / "close.txt", scene.pixels()[[4, 4]] + [[0, 0],
                                                                                     [1, 0]]),
                                recon.mask)
-    indices, _ = lift_handles(close, fragments, recon.camera, recon.points)
+    indices, _ = lift_handles(close, recon.front_depth, recon.camera, recon.points)
     assert indices[0] != indices[1]
 
 
@@ -81,12 +81,29 @@ def test_targets_move_by_pixels_in_the_image_plane_and_in_depth(scene: Scene) ->
                           np.zeros((2, 3)))
 
 
-def test_a_pixel_on_the_mask_but_off_the_reconstruction_names_its_line(scene: Scene,
-                                                                        tmp_path: Path) -> None:
+def test_every_pixel_of_the_masks_one_pixel_border_is_a_handle(scene: Scene,
+                                                               tmp_path: Path) -> None:
+    """The border pixels (on the mask, a 4-neighbour off it) lift to finite depths even where
+    the mesh's own silhouette misses their centres."""
+    recon = scene.recon
+    mask = recon.mask
+    inner = ndimage.binary_erosion(mask)
+    rows, columns = np.nonzero(mask & ~inner)
+    border = np.column_stack([columns, rows])
+    handles = read_pixel_handles(_write(tmp_path / "border.txt", border), mask)
+    # One handle per point at most: lift the border in slices of a few hundred pixels.
+    for start in range(0, len(border), 200):
+        part = handles.pixels[start:start + 200]
+        chunk = PixelHandles(handles.path, part, handles.lines[start:start + 200])
+        _, depths = lift_handles(chunk, recon.front_depth, recon.camera, recon.points)
+        assert np.isfinite(depths).all()
+    assert len(border) > 100
+
+
+def test_a_pixel_off_the_object_is_a_one_line_error_when_lifting(scene: Scene,
+                                                                 tmp_path: Path) -> None:
     recon = scene.recon
     everywhere = np.ones_like(recon.mask)
     handles = read_pixel_handles(_write(tmp_path / "h.txt", [[48, 20], [3, 3]]), everywhere)
-    fragments = rasterize(recon.mesh.vertices, recon.mesh.faces, recon.camera)
-    with pytest.raises(HandleFileError, match=r"line 2: the reconstruction has no surface under "
-                                              r"pixel \(3, 3\)"):
-        lift_handles(handles, fragments, recon.camera, recon.points)
+    with pytest.raises(HandleFileError, match=r"line 2: pixel \(3, 3\) is off the object"):
+        lift_handles(handles, recon.front_depth, recon.camera, recon.points)

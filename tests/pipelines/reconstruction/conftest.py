@@ -1,5 +1,6 @@
-"""Fixtures of the reconstructor tests: tiny orthographic renders of the fixture meshes and a
-reconstructor trained on them for a few seconds, all on one torch thread."""
+"""Fixtures of the reconstructor tests: tiny orthographic renders of the fixture meshes (with
+32 x 32 depth layers) and both reconstructors trained on them for a few seconds, all on one
+torch thread."""
 
 from __future__ import annotations
 
@@ -9,7 +10,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from pipelines.reconstruction.config import ReconModelConfig, ReconTrainConfig
+from pipelines.reconstruction.config import (
+    LayeredModelConfig,
+    LayeredTrainConfig,
+    ReconModelConfig,
+    ReconTrainConfig,
+)
 from pipelines.reconstruction.loop import train_recon
 from pipelines.training.config import RunOptions
 from tests.conftest import run_datagen
@@ -20,6 +26,9 @@ TINY_MODEL = ReconModelConfig(image_size=64, stem_channels=16, channels=16, stac
                               texture_feature_dim=8, texture_mlp_widths=(16,))
 TINY_TRAINING = ReconTrainConfig(epochs=2, batch_size=2, lr=3e-3, query_points=256,
                                  surface_points=64, seed=3)
+TINY_LAYERED = LayeredModelConfig(image_size=64, output_size=32, widths=(8, 16, 16))
+TINY_LAYERED_TRAINING = LayeredTrainConfig(epochs=2, batch_size=2, lr=3e-3, chamfer_points=64,
+                                           seed=3)
 QUIET = RunOptions(progress=False, log_every=1)
 
 
@@ -41,7 +50,8 @@ def recon_data(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run_datagen("render", "--meshes", str(root / "meshes"), "--out", str(root / "data"),
                 "--views", "3", "--size", "64", "--projection", "orthographic",
                 "--query-points", "2000", "--surface-points", "500", "--balance-occupancy",
-                "--seed", "1", "--split-fractions", "0.6", "0.2", "0.2", "--quiet")
+                "--layer-size", "32", "--seed", "1", "--split-fractions", "0.6", "0.2", "0.2",
+                "--quiet")
     return root
 
 
@@ -59,5 +69,17 @@ def trained(render_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = tmp_path_factory.mktemp("recon_run") / "run"
     train_recon(render_dir, run, TINY_MODEL, dataclasses.replace(TINY_TRAINING, epochs=12,
                                                                  batch_size=2), QUIET)
+    torch.set_num_threads(before)
+    return run / "last.pt"
+
+
+@pytest.fixture(scope="session")
+def trained_layers(render_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """last.pt of a tiny layered reconstructor trained for 30 steps."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    run = tmp_path_factory.mktemp("layers_run") / "run"
+    train_recon(render_dir, run, TINY_LAYERED,
+                dataclasses.replace(TINY_LAYERED_TRAINING, epochs=10), QUIET)
     torch.set_num_threads(before)
     return run / "last.pt"

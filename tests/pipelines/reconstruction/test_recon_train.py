@@ -6,16 +6,26 @@ from __future__ import annotations
 import csv
 import dataclasses
 
+import pyarrow.parquet as pq
 import pytest
 import torch
+from torch.nn import functional
 from torch.utils.data import DataLoader
 
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint
-from pipelines.reconstruction.data import PointDraws, ReconStream
-from pipelines.reconstruction.loop import RECON_LOG_FIELDS, train_recon
+from pipelines.reconstruction.data import PointDraws, PointExamples, ReconStream
+from pipelines.reconstruction.layer_targets import LayerExamples
+from pipelines.reconstruction.loop import RECIPES, RUN_LOG_FIELDS, TIMING_LOG_FIELDS, train_recon
 from pipelines.reconstruction.reconstruct import load_reconstructor
 from pipelines.training.cli import main
-from tests.pipelines.reconstruction.conftest import QUIET, TINY_MODEL, TINY_TRAINING
+from schemas.io import SchemaError
+from tests.pipelines.reconstruction.conftest import (
+    QUIET,
+    TINY_LAYERED,
+    TINY_LAYERED_TRAINING,
+    TINY_MODEL,
+    TINY_TRAINING,
+)
 
 
 def _rows(run):
@@ -23,27 +33,31 @@ def _rows(run):
         return list(csv.DictReader(handle))
 
 
-def test_resumed_run_ends_with_the_same_weights_as_an_uninterrupted_one(render_dir,
-                                                                        tmp_path) -> None:
+@pytest.mark.parametrize("configs", [(TINY_MODEL, TINY_TRAINING),
+                                     (TINY_LAYERED, TINY_LAYERED_TRAINING)],
+                         ids=["pifu", "layers"])
+def test_resumed_run_ends_with_the_same_weights_as_an_uninterrupted_one(render_dir, tmp_path,
+                                                                        configs) -> None:
     whole, pieces = tmp_path / "whole", tmp_path / "pieces"
-    train_recon(render_dir, whole, TINY_MODEL, TINY_TRAINING, QUIET)
-    first = train_recon(render_dir, pieces, TINY_MODEL, TINY_TRAINING,
+    model, training = configs
+    train_recon(render_dir, whole, model, training, QUIET)
+    first = train_recon(render_dir, pieces, model, training,
                         dataclasses.replace(QUIET, max_steps=3))
     assert first.stopped_early and first.progress.global_step == 3
-    train_recon(render_dir, pieces, TINY_MODEL, TINY_TRAINING,
-                dataclasses.replace(QUIET, resume=True))
+    train_recon(render_dir, pieces, model, training, dataclasses.replace(QUIET, resume=True))
     a, b = (load_recon_checkpoint(run / "last.pt")["model"] for run in (whole, pieces))
     assert a.keys() == b.keys()
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert [r["loss"] for r in _rows(whole)] == [r["loss"] for r in _rows(pieces)]
-    assert tuple(_rows(whole)[0]) == RECON_LOG_FIELDS
+    terms = RECIPES[type(model)].terms
+    assert tuple(_rows(whole)[0]) == (*RUN_LOG_FIELDS, *terms, *TIMING_LOG_FIELDS)
     assert {r["phase"] for r in _rows(whole)} == {"train", "val"}
     assert (whole / "best.pt").is_file()
 
 
 def test_batches_depend_on_seed_and_epoch_not_on_workers(render_dir) -> None:
     draws = PointDraws(64, 16, 0.01, crop_jitter=0.1)
-    first, second = (ReconStream(render_dir, "train", 64, 0.2, draws, 2, seed=4)
+    first, second = (ReconStream(render_dir, "train", PointExamples(64, 0.2, draws), 2, seed=4)
                      for _ in range(2))
     first.set_epoch(1)
     second.set_epoch(1, skip_batches=2)
@@ -62,7 +76,8 @@ def test_batches_depend_on_seed_and_epoch_not_on_workers(render_dir) -> None:
 def test_train_recon_command_trains_resumes_and_refuses_a_corrupt_checkpoint(
         render_dir, tmp_path, capsys) -> None:
     run = tmp_path / "run"
-    flags = ["recon", "--shards", str(render_dir), "--out", str(run), "--config", "cpu",
+    flags = ["recon", "--model", "pifu", "--shards", str(render_dir), "--out", str(run),
+             "--config", "cpu",
              "--image-size", "64", "--channels", "8", "--feature-dim", "8", "--mlp-widths",
              "16", "--query-points", "64", "--surface-points", "16", "--batch-size", "3",
              "--epochs", "1", "--no-progress"]
@@ -74,9 +89,15 @@ def test_train_recon_command_trains_resumes_and_refuses_a_corrupt_checkpoint(
     with pytest.raises(ValueError, match="do not fit") as caught:
         load_reconstructor(tmp_path / "other.pt")
     assert "\n" not in str(caught.value)
-    assert main(["recon", "--shards", str(render_dir), "--out", str(run), "--resume",
-                 "--no-progress"]) == 0
+    assert main(["recon", "--model", "pifu", "--shards", str(render_dir), "--out", str(run),
+                 "--resume", "--no-progress"]) == 0
     assert "1 epochs" in capsys.readouterr().out
+    # The default model is the layered one: resuming a PIFu run without --model says so.
+    assert main(["recon", "--shards", str(render_dir), "--out", str(run), "--resume",
+                 "--no-progress"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "is a 'pifu' reconstructor run; resume it with --model pifu" in error
+    assert "\n" not in error
     (run / "last.pt").write_bytes(b"not a checkpoint")
     assert main([*flags, "--resume"]) == 2
     error = capsys.readouterr().err.strip()
@@ -84,8 +105,8 @@ def test_train_recon_command_trains_resumes_and_refuses_a_corrupt_checkpoint(
     assert "\n" not in error
     with pytest.raises(ValueError, match="not a readable reconstructor checkpoint"):
         load_reconstructor(run / "last.pt")
-    assert main(["recon", "--shards", str(tmp_path), "--out", str(tmp_path / "x"),
-                 "--config", "cpu"]) == 2
+    assert main(["recon", "--model", "pifu", "--shards", str(tmp_path), "--out",
+                 str(tmp_path / "x"), "--config", "cpu"]) == 2
     assert "no render shards" in capsys.readouterr().err
 
 
@@ -117,3 +138,37 @@ def test_init_starts_from_a_checkpoints_weights(render_dir, tmp_path) -> None:
     wider = dataclasses.replace(TINY_MODEL, channels=TINY_MODEL.channels * 2)
     with pytest.raises(ValueError, match="another reconstructor model config"):
         train_recon(render_dir, tmp_path / "mismatch", wider, tuned, one_step)
+
+
+def test_layer_batches_are_ordered_targets_on_the_cropped_mask(render_dir) -> None:
+    """Layered examples: targets on the output grid, the first layer's hits where the crop's
+    coverage is, depths ordered along each pixel's ray and a resumed stream repeating them."""
+    examples = LayerExamples(64, 0.2, 32)
+    stream = ReconStream(render_dir, "train", examples, 2, seed=4)
+    batch = next(iter(stream))
+    assert batch.images.shape == (2, 4, 64, 64) and batch.depth.shape == (2, 4, 32, 32)
+    assert batch.albedo.shape == (2, 4, 3, 32, 32)
+    coverage = functional.avg_pool2d(batch.images[:, 3:4], 2)[:, 0] > 0.5
+    first = batch.hits[:, 0] > 0
+    assert (coverage == first).float().mean() > 0.95
+    both = (batch.hits[:, 1:] > 0) & (batch.hits[:, :-1] > 0)
+    assert (torch.diff(batch.depth, dim=1)[both] > 0).all()
+    assert (batch.hits[:, 1:] <= batch.hits[:, :-1]).all()
+    again = ReconStream(render_dir, "train", examples, 2, seed=4)
+    again.set_epoch(0, skip_batches=1)
+    stream.set_epoch(0)
+    assert torch.equal(list(stream)[1].depth, next(iter(again)).depth)
+
+
+def test_a_render_shard_without_layers_is_a_one_line_error(render_dir, tmp_path) -> None:
+    """Shards of schema version 1 (before the layers) are refused with what to do."""
+    old = tmp_path / "render"
+    old.mkdir()
+    shard = sorted(render_dir.glob("*.parquet"))[0]
+    table = pq.read_table(shard)
+    metadata = {**table.schema.metadata, b"popout.schema.version": b"1"}
+    pq.write_table(table.replace_schema_metadata(metadata), old / shard.name)
+    with pytest.raises(SchemaError, match="render schema version 1 but this code reads "
+                                          "version 2; re-run `datagen render`") as caught:
+        ReconStream(old, "train", LayerExamples(64, 0.2, 32), 2)
+    assert "\n" not in str(caught.value)
