@@ -21,7 +21,7 @@ import numpy as np
 
 from pipelines.evaluation.methods import WeightSolver
 from pipelines.image.composite import composite, inpaint_background
-from pipelines.image.front_sheet import FrontSheet, front_sheet
+from pipelines.image.front_sheet import FrontSheet, extend_depth, front_sheet
 from pipelines.image.image_io import Picture
 from pipelines.image.pixel_handles import PixelHandles, handle_displacements, lift_handles
 from pipelines.image.render import ObjectRender, carry_weights
@@ -72,17 +72,20 @@ class PosedHandles:
 
 
 def picture_alpha(picture: Picture) -> np.ndarray:
-    """Coverage in [0, 1] of the object's pixels: the alpha channel where the mask is the
-    alpha, else the (binary) mask."""
+    """Coverage in [0, 1] of the object: the alpha channel where the mask is the alpha, else
+    the (binary) mask."""
     if picture.has_alpha and not picture.mask_given:
-        return np.where(picture.mask, picture.image[..., 3] / 255.0, 0.0)
+        return picture.image[..., 3] / 255.0
     return picture.mask.astype(np.float64)
 
 
 def prepare_scene(picture: Picture, recon: Reconstruction) -> Scene:
-    """The sheet, hidden surface and background of a picture's reconstruction."""
-    sheet = front_sheet(np.where(picture.mask, recon.front_depth, np.inf), recon.camera,
-                        picture.rgb, picture_alpha(picture))
+    """The sheet, hidden surface and background of a picture's reconstruction; the sheet has
+    every pixel of some coverage (the anti-aliased edge too), at the nearest mask pixel's
+    depth where it is off the mask."""
+    alpha = picture_alpha(picture)
+    sheet = front_sheet(extend_depth(recon.front_depth, alpha > 0), recon.camera, picture.rgb,
+                        alpha)
     vertices = np.asarray(recon.mesh.vertices, dtype=np.float64)
     hidden = hidden_surface(vertices, np.asarray(recon.mesh.faces, dtype=np.int64),
                             recon.camera, recon.surface_colours(vertices))

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from datagen.geometry.cameras import Camera, unproject
 
@@ -37,6 +38,16 @@ def _pixel_width(camera: Camera, depth: np.ndarray) -> np.ndarray:
     """World size of a pixel at each depth."""
     scale = 1.0 / camera.K[0, 0]
     return scale * depth if camera.projection == "perspective" else np.full_like(depth, scale)
+
+
+def extend_depth(depth: np.ndarray, where: np.ndarray) -> np.ndarray:
+    """`depth` (finite on some pixels) on the pixels `where`: its own value, or the nearest
+    finite pixel's; inf elsewhere."""
+    known = np.isfinite(depth)
+    if not known.any():
+        raise ValueError("no pixel has a depth")
+    _, (rows, columns) = ndimage.distance_transform_edt(~known, return_indices=True)
+    return np.where(where, depth[rows, columns], np.inf)
 
 
 def front_sheet(depth: np.ndarray, camera: Camera, rgb: np.ndarray,

@@ -16,10 +16,9 @@ from typing import Any
 
 import numpy as np
 import trimesh
-from torch import nn
 from tqdm import tqdm
 
-from datagen.geometry.cameras import Camera
+from datagen.geometry.cameras import Camera, to_camera
 from datagen.geometry.meshes import load_mesh
 from pipelines.data.index import open_shard, spread
 from pipelines.reconstruction.crop import CropBox, crop_camera, from_ndc, to_ndc
@@ -31,10 +30,33 @@ from pipelines.reconstruction.data import (
     index_views,
 )
 from pipelines.reconstruction.figures import Example
+from pipelines.reconstruction.inflation import InflatedSilhouette
+from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.metrics import METRICS, reconstruction_metrics
-from pipelines.reconstruction.reconstruct import reconstruct_surface
+from pipelines.reconstruction.reconstruct import Reconstructor, reconstruct_surface
 
-PER_VIEW_COLUMNS = ("sample_id", "mesh_id", "view", "chamfer", "p2s", "iou", "radius", "error")
+# Names of the reconstructors in the rows (`method`).
+FLOOR = "inflated_silhouette"
+
+
+def method_name(model: Reconstructor) -> str:
+    """The row name of a reconstructor: layers, pifu or the floor."""
+    if isinstance(model, InflatedSilhouette):
+        return FLOOR
+    return "layers" if isinstance(model, LayeredModel) else "pifu"
+
+PER_VIEW_COLUMNS = ("method", "sample_id", "mesh_id", "view", "chamfer", "p2s", "iou",
+                    "depth_extent", "radius", "error")
+# Scored per view besides METRICS: the reconstruction's extent along the view's axis over the
+# truth's, less 1 (0: the right depth; a silhouette extruded through the cube scores high).
+VIEW_METRICS = (*METRICS, "depth_extent")
+
+
+def depth_extent(predicted: trimesh.Trimesh, truth: trimesh.Trimesh, camera: Camera) -> float:
+    """Relative error of the reconstruction's depth extent along the camera axis."""
+    ours, theirs = (np.ptp(to_camera(np.asarray(m.vertices), camera)[:, 2])
+                    for m in (predicted, truth))
+    return float(ours / theirs - 1.0)
 
 
 def render_views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str, Any],
@@ -68,7 +90,7 @@ def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, 
                            process=False)
 
 
-def evaluate_views(render_dir: Path, meshes_dir: Path, model: nn.Module, *,
+def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
                    split: str = "test", views: str = "orthographic", resolution: int = 128,
                    max_views: int | None = None, seed: int = 0, keep: int = 0,
                    progress: bool = True) -> tuple[list[dict[str, Any]], list[Example]]:
@@ -91,19 +113,21 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: nn.Module, *,
                                  "folder `datagen render` read?)")
             meshes[source] = load_mesh(path)
         image = np.dstack([decode_png(view["image_png"]), decode_png(view["mask_png"])])
-        row = {"sample_id": view["sample_id"], "mesh_id": view["mesh_id"], "view": view["view"],
-               "radius": samples["radius"], "error": ""}
+        row = {"method": method_name(model), "sample_id": view["sample_id"],
+               "mesh_id": view["mesh_id"], "view": view["view"], "radius": samples["radius"],
+               "error": ""}
         try:
             surface = reconstruct_surface(image, None, model, resolution=resolution)
         except ValueError as exc:
-            rows.append({**row, **dict.fromkeys(METRICS, float("nan")), "error": str(exc)})
+            rows.append({**row, **dict.fromkeys(VIEW_METRICS, float("nan")), "error": str(exc)})
             continue
         if len(examples) < keep:
             examples.append(Example(image, surface.mesh, surface.camera))
+        placed = in_view_frame(surface.mesh, view, surface.camera, surface.box,
+                               model.config.image_size)
         scores = reconstruction_metrics(
-            in_view_frame(surface.mesh, view, surface.camera, surface.box,
-                          model.config.image_size), meshes[source],
-            np.asarray(samples["query_points"]).reshape(-1, 3), np.asarray(samples["occupancy"]),
-            np.random.default_rng([seed, position]))
+            placed, meshes[source], np.asarray(samples["query_points"]).reshape(-1, 3),
+            np.asarray(samples["occupancy"]), np.random.default_rng([seed, position]))
+        scores["depth_extent"] = depth_extent(placed, meshes[source], camera_from_row(view))
         rows.append({**row, **scores})
     return rows, examples

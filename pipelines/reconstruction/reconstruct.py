@@ -41,6 +41,7 @@ from pipelines.reconstruction.crop import (
     to_ndc,
 )
 from pipelines.reconstruction.data import network_input
+from pipelines.reconstruction.inflation import InflatedSilhouette
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.layered_surface import (
     layer_point_colours,
@@ -216,14 +217,17 @@ def _pifu_surface(image: np.ndarray, mask: np.ndarray | None, model: ReconModel,
 
 
 def _layered_surface(image: np.ndarray, mask: np.ndarray | None,
-                     model: LayeredModel) -> Surface:
+                     model: LayeredModel | InflatedSilhouette) -> Surface:
     """The layers' marching-cubes surface and colours from the nearest layer pixel, its albedo
     scaled per channel to the input's brightness (albedo carries no shading)."""
     premultiplied, coverage = image_layers(image, mask)
     binary = coverage > 0.5
     box = crop_box(binary, model.config.crop_margin)
     pixels = network_input(premultiplied, coverage, box, model.config.image_size)
-    layers = predict_layers(model, pixels, coverage, box)
+    if isinstance(model, InflatedSilhouette):
+        layers = model.layers(pixels, coverage, box)
+    else:
+        layers = predict_layers(model, pixels, coverage, box)
     camera = framing_camera(*binary.shape, box)
     cropped = crop_camera(camera, box, model.config.image_size)
     mesh = layered_surface(layers, cropped, camera.distance)
@@ -237,13 +241,16 @@ def _layered_surface(image: np.ndarray, mask: np.ndarray | None,
     return Surface(mesh, camera, binary, box, lambda queries: colours[tree.query(queries)[1]])
 
 
-def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None,
-                        model: ReconModel | LayeredModel, *, resolution: int = 128) -> Surface:
+Reconstructor = ReconModel | LayeredModel | InflatedSilhouette
+
+
+def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Reconstructor, *,
+                        resolution: int = 128) -> Surface:
     """The reconstructed surface of an image's object (see `Surface`); ValueError when there
-    is none. `resolution` is PIFu's grid (the layered model meshes its own output grid)."""
+    is none. `resolution` is PIFu's grid (the layered models mesh their own output grid)."""
     if resolution < 8:
         raise ValueError("the grid resolution must be at least 8")
-    if isinstance(model, LayeredModel):
+    if isinstance(model, LayeredModel | InflatedSilhouette):
         return _layered_surface(image, mask, model)
     return _pifu_surface(image, mask, model, resolution)
 
@@ -281,10 +288,10 @@ def front_depth(mesh: trimesh.Trimesh, camera: Camera, mask: np.ndarray) -> np.n
     """(H, W) z-depth of the mesh's front-most surface at every mask pixel (inf off the
     mask): ray-cast where the mesh covers the pixel, else the nearest covered pixel's."""
     first = peel(np.asarray(mesh.vertices), np.asarray(mesh.faces), camera, 1)
-    depth, covered = first.depth[0].astype(np.float64), first.valid[0]
-    if not covered.any():
+    if not first.valid.any():
         raise ValueError("the reconstructed surface covers no pixel of the image")
-    _, (rows, columns) = ndimage.distance_transform_edt(~covered, return_indices=True)
+    depth = np.where(first.valid[0], first.depth[0].astype(np.float64), np.inf)
+    _, (rows, columns) = ndimage.distance_transform_edt(~first.valid[0], return_indices=True)
     return np.where(mask, depth[rows, columns], np.inf)
 
 
@@ -300,8 +307,8 @@ def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.nda
     return np.clip(_run(model, features, ndc, "colours"), 0.0, 1.0)
 
 
-def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: ReconModel | LayeredModel,
-                *, resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
+def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: Reconstructor, *,
+                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
     """Reconstruct the object of an (H, W, 3|4) uint8 image (the alpha channel or `mask` is
     the object): surface, tet-vertex point cloud with colours, camera, mask and the front
     depth of every mask pixel."""

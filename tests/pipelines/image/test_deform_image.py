@@ -48,12 +48,11 @@ def _centroid(mask: np.ndarray) -> np.ndarray:
 def test_identity_targets_give_back_the_input_on_the_object(scene: Scene, solver) -> None:  # noqa: ANN001
     pixels = scene.pixels()
     result = _deform(scene, solver, np.c_[pixels, np.zeros(len(pixels))])
-    out, mask = result.frames[-1], scene.picture.mask
-    both = mask & (out[..., 3] > 0)
-    # Measured: every pixel of the object equal (each pixel reads its own input colour); the
-    # mask differs from the input's at 12 silhouette pixels (OpenGL's coverage vs ours).
-    assert np.abs(out[..., :3].astype(int) - scene.picture.rgb)[both].max() <= 1
-    assert both.sum() / (mask | (out[..., 3] > 0)).sum() > 0.99
+    out, alpha = result.frames[-1], scene.picture.image[..., 3]
+    # Every pixel of some coverage is a vertex of the front sheet at its own pixel centre:
+    # colour and alpha come back exactly, the anti-aliased edge included.
+    assert np.abs(out[..., :3].astype(int) - scene.picture.rgb)[alpha > 0].max() <= 1
+    assert np.abs(out[..., 3].astype(int) - alpha).max() <= 1
     assert set(result.seconds) == set(STAGES)
 
 

@@ -31,20 +31,30 @@ def test_metrics_of_concentric_spheres_match_their_closed_forms() -> None:
     assert occupancy_iou(np.zeros(3, bool), np.zeros(3, bool)) == 1.0
 
 
-def test_recon_eval_scores_every_test_view(recon_data, render_dir, trained, tmp_path,
-                                           capsys) -> None:
+def test_recon_eval_scores_every_test_view(recon_data, render_dir, trained, trained_layers,
+                                           tmp_path, capsys) -> None:
     out = tmp_path / "results"
+    assert popout(["recon-eval", "--shards", str(render_dir), "--meshes",
+                   str(recon_data / "meshes"), "--recon", str(trained_layers), "--out",
+                   str(out), "--floor", "--quiet"]) == 0
+    with open(out / "recon_summary.csv", newline="") as handle:
+        summary = {r["method"]: r for r in csv.DictReader(handle)}
+    assert set(summary) == {"layers", "inflated_silhouette"}
+    # A box seen face-on inflated by its distance transform is a pyramid-like slab: it gets
+    # the depth wrong, by a measurable amount.
+    assert float(summary["inflated_silhouette"]["depth_extent_max_abs"]) > 0.05
     assert popout(["recon-eval", "--shards", str(render_dir), "--meshes",
                    str(recon_data / "meshes"), "--recon", str(trained), "--out", str(out),
                    "--resolution", "24", "--quiet"]) == 0
     with open(out / "recon_per_view.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == 3 and {r["mesh_id"] for r in rows} == {"box"}
+    assert {r["method"] for r in rows} == {"pifu"}
     scored = [r for r in rows if not r["error"]]
     assert all(0 <= float(r["iou"]) <= 1 and float(r["chamfer"]) > 0 for r in scored)
     assert (out / "recon_summary.csv").is_file()
     assert (out / "recon_views.png").stat().st_size > 1000
-    assert "3 test views" in capsys.readouterr().out
+    assert "pifu: 3 test views" in capsys.readouterr().out
     assert popout(["recon-eval", "--shards", str(render_dir), "--meshes", str(tmp_path),
                    "--recon", str(trained), "--out", str(out), "--quiet"]) == 2
     assert "ground-truth mesh" in capsys.readouterr().err
