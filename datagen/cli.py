@@ -9,10 +9,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from datagen.geometry.tetwild import PRESETS, TetParams
-from datagen.jobs.engines import ENGINES, Engine
-from datagen.jobs.options import add_engine_options, add_job_options, command_engine
+from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.render.cli import add_render_parsers
+from schemas.engines import ENGINES, Engine, add_engine_options, command_engine
 from schemas.storage import absolute, local_folder, location
 
 

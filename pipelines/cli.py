@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from datagen.jobs.options import add_engine_options, engine_from_args
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.blend import deform_affine, deform_points
 from pipelines.deform.handle_files import read_handles, read_targets
@@ -46,6 +45,7 @@ from pipelines.inference.predict import (
 from pipelines.options import add_run_options, solver_settings
 from pipelines.reconstruction.cli import add_reconstruction_parsers
 from schemas.conventions import SPLITS, to_unit_sphere
+from schemas.engines import add_engine_options, engine_from_args
 
 LEARNED = "learned"
 GROUND_TRUTH = "ground_truth"

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from datagen.jobs.engines import Engine, make_engine
+from schemas.engines import Engine, make_engine
 from schemas.storage import is_uri
 from workflows.recipe import Workflow
 

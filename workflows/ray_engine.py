@@ -19,7 +19,7 @@ from typing import Any
 import ray
 from ray.exceptions import RayError, RayTaskError
 
-from datagen.jobs.engines import Engine, Outcome, Progress
+from schemas.engines import Engine, Outcome, Progress
 
 # Environment a worker on another node needs for the stages to behave as on the driver.
 FORWARDED_ENV = ("ANNY_CACHE_DIR", "WARP_CACHE_PATH", "PYOPENGL_PLATFORM")

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from datagen.jobs.engines import ENGINES
+from schemas.engines import ENGINES
 from schemas.storage import Storage, is_uri
 
 SOURCES = ("characters", "creatures")

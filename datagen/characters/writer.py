@@ -29,8 +29,8 @@ from datagen.characters.contacts import gaps
 from datagen.characters.model import DEFAULT_TOPOLOGY, draw_phenotype, load_model, part_labels
 from datagen.characters.poses import bone_rotations, draw_pose
 from datagen.characters.subject import posed_vertices, resolve_sweep, rest_subject
-from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from schemas import table_from_rows
+from schemas.engines import Engine, LocalEngine, report_progress
 from schemas.storage import Storage
 
 KIND = "characters"

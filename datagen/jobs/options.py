@@ -3,38 +3,12 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterator
-from contextlib import contextmanager
 
-from datagen.jobs.engines import ENGINES, Engine, make_engine
+from schemas.engines import add_engine_options, command_engine
 
-
-def add_engine_options(parser: argparse.ArgumentParser) -> None:
-    """Add --engine, --address and --workers."""
-    parser.add_argument("--engine", choices=ENGINES, default="local",
-                        help="local: this machine's processes (--workers); ray: one Ray task "
-                        "per work unit, a batch of inputs or a shape (default: %(default)s)")
-    parser.add_argument("--address", default=None,
-                        help="Ray cluster address (with --engine ray; default: start a local "
-                        "cluster of this machine's CPUs)")
-    parser.add_argument("--workers", type=int, default=1,
-                        help="local worker processes (with --engine local)")
-
-
-def engine_from_args(args: argparse.Namespace) -> Engine:
-    """The engine that --engine, --address and --workers name."""
-    return make_engine(args.engine, workers=args.workers, address=args.address)
-
-
-@contextmanager
-def command_engine(args: argparse.Namespace, engine: Engine | None = None) -> Iterator[Engine]:
-    """The engine a stage command runs on: the caller's (a workflow shares one across its
-    stages), else the one its flags name, closed when the command ends."""
-    if engine is not None:
-        yield engine
-        return
-    with engine_from_args(args) as own:
-        yield own
+# `command_engine` is imported from here by datagen/render/cli.py; the engine flags and the
+# engine a command runs on are `schemas.engines`' now.
+__all__ = ["add_job_options", "command_engine"]
 
 
 def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:

@@ -1,7 +1,7 @@
 """The staged job runner: inputs -> work units -> one atomically committed shard per unit.
 
 A stage is a pure function from one input to rows; this module owns batching, failure rows,
-atomic writes and resumption, and an engine (`datagen.jobs.engines`: the local pool, or Ray)
+atomic writes and resumption, and an engine (`schemas.engines`: the local pool, or Ray)
 maps the units onto workers. A unit is keyed by its inputs' content hashes, the stage
 parameters and its output schema versions, so a rerun skips committed units and a changed
 parameter or schema version makes new ones. The manifest that records committed units is
@@ -29,8 +29,8 @@ from tqdm import tqdm
 
 import schemas
 from datagen.geometry.errors import InputError
-from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
+from schemas.engines import Engine, LocalEngine, report_progress
 from schemas.storage import Storage, is_uri
 
 FAILURES = "failures.parquet"

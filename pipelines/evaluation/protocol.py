@@ -21,7 +21,6 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from pipelines.data.index import index_shards, spread
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
@@ -42,6 +41,7 @@ from pipelines.evaluation.shapes import (
     read_surface,
 )
 from schemas.conventions import TOUCH_DISTANCE, keyed_rng
+from schemas.engines import Engine, LocalEngine, report_progress
 
 METRICS = ("weight_l1", "chamfer", "hausdorff")
 # The method name of the reference weights in failures and pictures.

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from datagen.jobs.engines import LocalEngine
 from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.jobs.runner import read_failures, run_stage
+from schemas.engines import LocalEngine
 from tests.conftest import run_datagen
 from tests.fixtures.meshes import write_good_meshes
 from tests.workflows.stages import KIND, text_inputs, text_stage

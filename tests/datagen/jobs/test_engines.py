@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from datagen.jobs.engines import LocalEngine, make_engine
 from datagen.jobs.runner import run_stage
+from schemas.engines import LocalEngine, make_engine
 from tests.workflows.stages import KIND, text_inputs, text_stage
 
 
