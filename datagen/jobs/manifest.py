@@ -12,12 +12,10 @@ import json
 import sys
 from importlib import metadata
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
+from datagen.jobs.units import InputItem, Stage
 from schemas.storage import Storage
-
-if TYPE_CHECKING:
-    from datagen.jobs.runner import InputItem, Stage
 
 MANIFEST = "manifest.json"
 REPORTED_PACKAGES = ("numpy", "scipy", "pyarrow", "trimesh", "pytetwild", "libigl", "anny")
@@ -53,25 +51,40 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def new_manifest(stage: Stage, items: list[InputItem], inputs_root: str,
-                 units: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """The manifest of a run of `stage` over `items` whose committed unit records are `units`
-    (the runner adds records to that dict as units commit)."""
-    return {
-        "stage": stage.name,
-        "inputs_root": inputs_root,
-        "params": stage.params,
-        "params_hash": stage.params_hash,
-        "schemas": stage.schema_versions(),
-        "packages": package_versions(),
-        "inputs": [{"source": i.source, "sha256": i.sha256} for i in items],
-        "units": units,
-    }
+class ManifestWriter:
+    """The manifest of one run of `stage` over `items`, written whole at the start and again
+    each time a unit commits; it starts from the previous run's records that are still
+    committed."""
+
+    def __init__(self, out: Storage, stage: Stage, items: list[InputItem], inputs_root: str,
+                 committed: dict[str, dict[str, Any]]) -> None:
+        self.out = out
+        self.units: dict[str, dict[str, Any]] = dict(committed)
+        self.header = {
+            "stage": stage.name,
+            "inputs_root": inputs_root,
+            "params": stage.params,
+            "params_hash": stage.params_hash,
+            "schemas": stage.schema_versions(),
+            "packages": package_versions(),
+            "inputs": [{"source": i.source, "sha256": i.sha256} for i in items],
+        }
+        self.write()
+
+    def commit(self, record: dict[str, Any]) -> None:
+        """Record a unit whose shards are written, and write the manifest."""
+        self.units[record["key"]] = record
+        self.write()
+
+    def write(self) -> None:
+        """Replace the manifest file with the header and the unit records so far."""
+        write_manifest(self.out, {**self.header, "units": self.units})
 
 
-def is_committed(record: dict[str, Any] | None, index: int, out: Storage) -> bool:
-    """Whether a previous run's unit `record` is unit `index` of this plan with all its shards."""
-    if record is None or record["index"] != index:
+def is_committed(record: dict[str, Any] | None, out: Storage) -> bool:
+    """Whether a previous run's unit `record` has all its shards (the record is found by the
+    unit's key, so its place in the plan does not matter)."""
+    if record is None:
         return False
     return all(out.exists(kind, name) for kind, name in record["shards"].items())
 

@@ -1,11 +1,11 @@
 """The staged job runner: inputs -> work units -> one atomically committed shard per unit.
 
-A stage is a pure function from one input to rows; this module owns batching, failure rows,
-atomic writes and resumption, and an engine (`schemas.engines`: the local pool, or Ray)
-maps the units onto workers. A unit is keyed by its inputs' content hashes, the stage
-parameters and its output schema versions, so a rerun skips committed units and a changed
-parameter or schema version makes new ones. The manifest that records committed units is
-`datagen.jobs.manifest`; files go through `schemas.storage` (a folder or a URI).
+A stage is a pure function from one input to rows; this module owns failure rows, atomic writes
+and resumption, and an engine (`schemas.engines`: the local pool, or Ray) maps the units onto
+workers. How inputs become units, and their keys, is `datagen.jobs.units`: a rerun skips
+committed units and a changed parameter or schema version makes new ones. The manifest that
+records committed units is `datagen.jobs.manifest`; files go through `schemas.storage` (a folder
+or a URI).
 """
 
 from __future__ import annotations
@@ -13,10 +13,9 @@ from __future__ import annotations
 import fcntl
 import functools
 import hashlib
-import json
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,72 +28,14 @@ from tqdm import tqdm
 
 import schemas
 from datagen.geometry.errors import InputError
-from datagen.jobs.manifest import is_committed, new_manifest, read_manifest, write_manifest
+from datagen.jobs.manifest import ManifestWriter, is_committed, read_manifest
+from datagen.jobs.units import InputItem, Rows, Stage, Unit, plan_units
 from schemas.engines import Engine, LocalEngine, report_progress
 from schemas.storage import Storage, is_uri
 
 FAILURES = "failures.parquet"
 UNIT_KEY = b"popout.unit"
 ROW_GROUP_BYTES = 32 * 1024 * 1024
-
-
-@dataclass(frozen=True)
-class InputItem:
-    """One input file: where it is, its name relative to the input root, its content hash."""
-
-    path: Path
-    source: str
-    sha256: str
-    extra: dict[str, Any] = field(default_factory=dict)
-    #: the filesystem of `path` when the input lies on object storage (None: local)
-    filesystem: pafs.FileSystem | None = None
-
-
-Rows = dict[str, list[dict[str, Any]]]
-
-
-@dataclass(frozen=True)
-class Stage:
-    """A named pure function from one input to rows of each output shard kind."""
-
-    name: str
-    outputs: tuple[str, ...]
-    params: dict[str, Any]
-    process: Callable[[InputItem, dict[str, Any]], Rows]
-    batch_size: int = 8
-    runtime: dict[str, Any] = field(default_factory=dict)
-
-    def call_params(self) -> dict[str, Any]:
-        """What `process` receives: the hashed parameters, runtime settings that cannot change
-        the output (cache folder, threads, timeout), and the parameter hash."""
-        return {**self.params, **self.runtime, "params_hash": self.params_hash}
-
-    def schema_versions(self) -> dict[str, int]:
-        """The schema version this code writes for each output kind."""
-        return {kind: schemas.schema_version(kind) for kind in self.outputs}
-
-    @property
-    def params_hash(self) -> str:
-        """Hash of what fixes the output: the stage, its parameters and its output schema
-        versions, so a schema bump makes new units rather than keeping old-version shards."""
-        text = json.dumps(
-            {"stage": self.name, "params": self.params, "schemas": self.schema_versions()},
-            sort_keys=True,
-        )
-        return hashlib.sha256(text.encode()).hexdigest()
-
-
-@dataclass(frozen=True)
-class Unit:
-    """A batch of inputs that becomes exactly one shard of each output kind."""
-
-    index: int
-    key: str
-    items: tuple[InputItem, ...]
-
-    @property
-    def shard_name(self) -> str:
-        return f"part-{self.index:05d}.parquet"
 
 
 @dataclass
@@ -186,21 +127,6 @@ def _localized(item: InputItem, scratch: Path) -> InputItem:
     with item.filesystem.open_input_stream(item.path.as_posix()) as stream:
         local.write_bytes(stream.read())
     return replace(item, path=local, filesystem=None)
-
-
-def plan_units(stage: Stage, items: list[InputItem]) -> list[Unit]:
-    """Sorted inputs cut into batches; each unit keyed by its inputs and the stage's
-    `params_hash`."""
-    ordered = sorted(items, key=lambda item: item.source)
-    units = []
-    for index, start in enumerate(range(0, len(ordered), stage.batch_size)):
-        batch = tuple(ordered[start : start + stage.batch_size])
-        digest = hashlib.sha256(stage.params_hash.encode())
-        for item in batch:
-            extra = json.dumps(item.extra, sort_keys=True, default=str)
-            digest.update(f"{item.source}\0{item.sha256}\0{extra}\0".encode())
-        units.append(Unit(index, digest.hexdigest(), batch))
-    return units
 
 
 def _execute_unit(stage: Stage, unit: Unit, out: Storage) -> dict[str, Any]:
@@ -329,13 +255,12 @@ def _run_locked(
     pending = []
     for unit in units:
         record = previous.get(unit.key)
-        if is_committed(record, unit.index, out) and not (retry_failed and record["failures"]):
-            committed[unit.key] = record
+        if is_committed(record, out) and not (retry_failed and record["failures"]):
+            committed[unit.key] = {**record, "index": unit.index}
         else:
             pending.append(unit)
     _remove_stale_shards(stage, out, committed)
-    manifest = new_manifest(stage, items, inputs_root, committed)
-    write_manifest(out, manifest)
+    manifest = ManifestWriter(out, stage, items, inputs_root, committed)
     summary = RunSummary(units=len(units), skipped=len(units) - len(pending))
     lost: list[dict[str, Any]] = []
     total = sum(len(unit.items) for unit in pending)
@@ -350,15 +275,14 @@ def _run_locked(
                 lost += _lost_unit(stage, unit, outcome.error)
                 failures = lost[-len(unit.items):]
             else:
-                committed[unit.key] = outcome.value
-                write_manifest(out, manifest)
+                manifest.commit(outcome.value)
                 summary.computed += 1
                 failures = outcome.value["failures"]
             for failure in failures:
                 bar.write(f"FAILED {failure['source']} [{failure['step']}] "
                           f"{failure['error_class']}: {failure['message']}")
     failures = list(input_failures)
-    for record in sorted(committed.values(), key=lambda r: r["index"]):
+    for record in sorted(manifest.units.values(), key=lambda r: r["index"]):
         failures.extend(record["failures"])
         for kind, count in record["rows"].items():
             summary.rows[kind] = summary.rows.get(kind, 0) + count

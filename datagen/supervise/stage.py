@@ -25,7 +25,7 @@ def supervision_stage(
     seed: int = 0,
     split_by: str = "auto",
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1),
-    batch_size: int = 8,
+    shard_size: int = 8,
     cache_dir: Path = Path(".cache/tets"),
     timeout: float = 600.0,
     threads: int = 0,
@@ -39,7 +39,7 @@ def supervision_stage(
         "split_fractions": list(split_fractions),
     }
     runtime = {"cache_dir": str(cache_dir), "timeout": timeout, "threads": threads}
-    return Stage("supervision", ("supervision",), params, supervise_item, batch_size, runtime)
+    return Stage("supervision", ("supervision",), params, supervise_item, shard_size, runtime)
 
 
 def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[dict[str, Any]]]:

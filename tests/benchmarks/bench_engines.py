@@ -72,11 +72,11 @@ def bench_meshes(folder: Path, shapes: int) -> Path:
 def run_supervise(engine: Engine, meshes: Path, out: Path, quality: str) -> tuple[float, list]:
     """Wall time of one supervise job and each unit's work in seconds."""
     items, _ = find_meshes(meshes, "supervision")
-    base = supervision_stage(tet=PRESETS[quality], batch_size=1, cache_dir=out / "cache",
+    base = supervision_stage(tet=PRESETS[quality], shard_size=1, cache_dir=out / "cache",
                              threads=1)
     timing = out / "timing"
     timing.mkdir(parents=True)
-    stage = Stage(base.name, base.outputs, base.params, timed_supervise, base.batch_size,
+    stage = Stage(base.name, base.outputs, base.params, timed_supervise, base.shard_size,
                   {**base.runtime, "timing_dir": str(timing)})
     start = time.perf_counter()
     summary = run_stage(stage, items, out, engine=engine, progress=False)

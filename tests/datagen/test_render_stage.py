@@ -17,7 +17,7 @@ from scipy.ndimage import map_coordinates
 
 import schemas
 from datagen.geometry.cameras import Camera, project
-from datagen.jobs.manifest import committed_shards
+from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.render.cli import add_render_parsers, job_from_args
 from datagen.render.stage import RenderJob, decode_normals
 from tests.datagen.test_render_samples import split_sphere
@@ -198,9 +198,10 @@ def test_same_seed_same_bytes_and_both_renderers_share_every_draw(
 def test_rerun_skips_committed_units(pyrender_data: Path, good_meshes: Path,
                                      capsys: pytest.CaptureFixture) -> None:
     capsys.readouterr()
+    units = len(read_manifest(pyrender_data)["units"])
     assert datagen("render", "--meshes", good_meshes, "--out", pyrender_data, "--seed", "5",
                    *FAST) == 0
-    assert "0 computed, 1 already committed" in capsys.readouterr().out
+    assert f"0 computed, {units} already committed" in capsys.readouterr().out
 
 
 def test_shards_open_without_project_code(pyrender_data: Path) -> None:

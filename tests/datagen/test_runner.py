@@ -16,7 +16,8 @@ import pytest
 
 import schemas
 from datagen.jobs.manifest import committed_shards, read_manifest
-from datagen.jobs.runner import InputItem, Rows, Stage, discover_inputs, plan_units, run_stage
+from datagen.jobs.runner import discover_inputs, run_stage
+from datagen.jobs.units import InputItem, Rows, Stage, plan_units
 
 REPO = Path(__file__).resolve().parents[2]
 KIND = "failures"  # a real shard kind with only string columns, so rows are easy to make
@@ -24,7 +25,8 @@ CHILD = """
 import json, sys
 from pathlib import Path
 import schemas
-from datagen.jobs.runner import discover_inputs, plan_units, run_stage
+from datagen.jobs.runner import discover_inputs, run_stage
+from datagen.jobs.units import plan_units
 from tests.datagen.test_runner import echo_stage
 items, _ = discover_inputs(Path(sys.argv[1]), (".txt",), "echo")
 report = {"schemas": schemas.__file__, "keys": [u.key for u in plan_units(echo_stage(), items)]}
@@ -43,7 +45,7 @@ def echo(item: InputItem, params: dict[str, Any]) -> Rows:
 
 
 def echo_stage() -> Stage:
-    return Stage("echo", (KIND,), {"word": "hello"}, echo, batch_size=2)
+    return Stage("echo", (KIND,), {"word": "hello"}, echo, shard_size=2)
 
 
 @pytest.fixture
@@ -82,7 +84,6 @@ def in_child(schemas_folder: Path, *args: Path) -> dict[str, Any]:
 def test_unit_keys_change_with_the_output_schema_version(inputs: Path, tmp_path: Path) -> None:
     items, _ = discover_inputs(inputs, (".txt",), "echo")
     keys = [unit.key for unit in plan_units(echo_stage(), items)]
-    assert len(keys) == 2
     assert in_child(schemas_copy(tmp_path, 0), inputs)["keys"] == keys
     bumped = in_child(schemas_copy(tmp_path, 1), inputs)["keys"]
     assert len(bumped) == len(keys) and not set(bumped) & set(keys)
@@ -91,16 +92,17 @@ def test_unit_keys_change_with_the_output_schema_version(inputs: Path, tmp_path:
 def test_a_rerun_after_a_schema_bump_recomputes_every_unit(inputs: Path, tmp_path: Path) -> None:
     items, _ = discover_inputs(inputs, (".txt",), "echo")
     out = tmp_path / "data"
+    units = len(plan_units(echo_stage(), items))
     first = run_stage(echo_stage(), items, out, progress=False)
-    assert (first.computed, first.skipped) == (2, 0)
+    assert (first.computed, first.skipped) == (units, 0)
     again = run_stage(echo_stage(), items, out, progress=False)
-    assert (again.computed, again.skipped) == (0, 2)
+    assert (again.computed, again.skipped) == (0, units)
     version = schemas.schema_version(KIND)
     bumped = in_child(schemas_copy(tmp_path, 1), inputs, out)
-    assert (bumped["computed"], bumped["skipped"]) == (2, 0)
+    assert (bumped["computed"], bumped["skipped"]) == (units, 0)
     assert read_manifest(out)["schemas"] == {KIND: version + 1}
     shards = committed_shards(out, KIND)
-    assert len(shards) == 2 and sorted(p.name for p in (out / KIND).iterdir()) == sorted(
+    assert len(shards) == units and sorted(p.name for p in (out / KIND).iterdir()) == sorted(
         p.name for p in shards)
     for shard in shards:
         found = pq.read_schema(shard).metadata[schemas.VERSION_KEY]

@@ -166,12 +166,13 @@ def test_rerun_from_cached_tets_is_byte_identical_and_k_makes_new_units(
     ours = committed_shards(data, "supervision")
     theirs = committed_shards(supervision_data, "supervision")
     assert [p.read_bytes() for p in ours] == [p.read_bytes() for p in theirs]
+    units = len(ours)
     again = run_datagen(*args)
-    assert "0 computed, 3 already committed" in again.stdout
+    assert f"0 computed, {units} already committed" in again.stdout
     changed = run_datagen(*args[:-1], "--k", "16", "--quiet")
-    assert "3 computed, 0 already committed" in changed.stdout
+    assert f"{units} computed, 0 already committed" in changed.stdout
     assert {r["k"] for r in rows(data)} == {16}
-    assert len(committed_shards(data, "supervision")) == 3
+    assert len(committed_shards(data, "supervision")) == units
 
 
 def test_shards_open_without_project_code(supervision_dir: Path) -> None:

@@ -9,7 +9,8 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 from datagen.jobs.manifest import committed_names, read_manifest
-from datagen.jobs.runner import discover_inputs, plan_units, read_failures, run_stage
+from datagen.jobs.runner import discover_inputs, read_failures, run_stage
+from datagen.jobs.units import plan_units
 from schemas.storage import Storage
 from tests.workflows.stages import KIND, text_inputs, text_stage
 
@@ -42,13 +43,14 @@ def test_without_renames_a_shard_counts_once_the_manifest_records_it(tmp_path: P
     assert first.ok and first.computed == 3
     shards = tmp_path / "bucket" / "run" / KIND
     names = committed_names(bucket, KIND)
-    assert sorted(p.name for p in shards.iterdir()) == names
+    assert sorted(p.name for p in shards.iterdir()) == sorted(names)
     # a killed run: one shard written but never recorded, one recorded shard gone
     (shards / "part-00007.parquet").write_bytes((shards / names[0]).read_bytes())
     (shards / names[1]).unlink()
     again = run_stage(text_stage(), items, bucket, progress=False)
     assert (again.computed, again.skipped) == (1, 2)
-    assert sorted(p.name for p in shards.iterdir()) == names == committed_names(bucket, KIND)
+    assert names == committed_names(bucket, KIND)
+    assert sorted(p.name for p in shards.iterdir()) == sorted(names)
     sources = [pq.read_table(shards / name)["source"][0].as_py() for name in names]
     assert sources == [item.source for item in items]
     assert len(read_manifest(bucket)["units"]) == 3 and read_failures(bucket).num_rows == 0

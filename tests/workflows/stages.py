@@ -31,7 +31,7 @@ def text_rows(item: InputItem, params: dict[str, Any]) -> Rows:
 
 def text_stage(seconds: float = 0.0, **runtime: Any) -> Stage:
     """One input per unit; `runtime` may hold `crash_source` and `crash_marker`."""
-    return Stage("text", (KIND,), {"word": "hello"}, text_rows, batch_size=1,
+    return Stage("text", (KIND,), {"word": "hello"}, text_rows, shard_size=1,
                  runtime={"seconds": seconds, **runtime})
 
 

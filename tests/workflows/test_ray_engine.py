@@ -41,7 +41,10 @@ def _sources(out: Path) -> list[str]:
 
 
 def _files(out: Path) -> list[str]:
-    return sorted(p.name for p in (out / KIND).iterdir())
+    """The shard files of `out`, which must be exactly the committed ones."""
+    names = sorted(p.name for p in (out / KIND).iterdir())
+    assert names == sorted(p.name for p in committed_shards(out, KIND))
+    return names
 
 
 def test_a_killed_worker_is_retried_and_nothing_is_lost_or_duplicated(
@@ -54,7 +57,7 @@ def test_a_killed_worker_is_retried_and_nothing_is_lost_or_duplicated(
     assert marker.exists(), "the worker was never killed"
     assert summary.ok and (summary.computed, summary.skipped) == (4, 0)
     assert _sources(tmp_path / "out") == [item.source for item in items]
-    assert _files(tmp_path / "out") == [f"part-{i:05d}.parquet" for i in range(4)]
+    assert len(_files(tmp_path / "out")) == 4
 
 
 def test_a_killed_driver_resumes_from_the_committed_units(ray_cluster: str,
@@ -80,7 +83,7 @@ def test_a_killed_driver_resumes_from_the_committed_units(ray_cluster: str,
     assert summary.ok and summary.skipped == before
     assert summary.computed == len(items) - before
     assert _sources(out) == [item.source for item in items]
-    assert _files(out) == [f"part-{i:05d}.parquet" for i in range(len(items))]
+    assert len(_files(out)) == len(items)
 
 
 def test_a_unit_past_the_timeout_is_a_failure_and_a_rerun_computes_it(
@@ -127,6 +130,7 @@ def test_local_and_ray_engines_write_byte_identical_shards(ray_cluster: str,
                     stage_folders(tmp_path / "ray")["supervise"] / cache)
     assert run_workflow(workflow, tmp_path / "ray", engine="ray", quiet=True) == 0
     compared = 0
+    render_units = len(read_manifest(stage_folders(tmp_path / "local")["render"])["units"])
     for stage, kinds in (("supervise", ("supervision",)),
                          ("render", ("render", "recon_samples"))):
         local = stage_folders(tmp_path / "local")[stage]
@@ -138,16 +142,22 @@ def test_local_and_ray_engines_write_byte_identical_shards(ray_cluster: str,
             for shard in shards:
                 assert shard.read_bytes() == (ray / kind / shard.name).read_bytes(), shard
                 compared += 1
-    assert compared == 3 + 2 + 2
+    assert compared == 3 + 2 * render_units  # a supervision shard per mesh, two per render unit
 
 
 def test_local_pool_and_ray_agree_on_a_stage_without_native_code(ray_cluster: str,
                                                                  tmp_path: Path) -> None:
     items = text_inputs(tmp_path / "inputs", 3)
-    run_stage(text_stage(), items, tmp_path / "local", engine=LocalEngine(), progress=False)
-    run_stage(text_stage(), items, tmp_path / "ray", engine=RayEngine(), progress=False)
-    for name in _files(tmp_path / "local"):
-        assert (tmp_path / "local" / KIND / name).read_bytes() == (
+    pool = run_stage(text_stage(), items, tmp_path / "pool", engine=LocalEngine(workers=2),
+                     progress=False)
+    ray = run_stage(text_stage(), items, tmp_path / "ray", engine=RayEngine(), progress=False)
+    for summary in (pool, ray):
+        assert summary.ok and (summary.units, summary.computed, summary.skipped) == (3, 3, 0)
+        assert summary.rows == {KIND: 3}
+    names = _files(tmp_path / "pool")
+    assert len(names) == 3 and names == _files(tmp_path / "ray")  # one shard per input
+    for name in names:
+        assert (tmp_path / "pool" / KIND / name).read_bytes() == (
             tmp_path / "ray" / KIND / name).read_bytes()
 
 
