@@ -1,4 +1,9 @@
-"""Mesh inputs of a stage: the files under a folder, with characters metadata attached."""
+"""Mesh inputs of a stage: the files under a folder, with characters metadata attached.
+
+The metadata columns read here are named by the `characters` schema (the contract the
+characters writer fills), so this generic module does not import the characters package: the
+contact-gap columns are the schema's fields whose names start with GAP_PREFIX.
+"""
 
 from __future__ import annotations
 
@@ -8,13 +13,15 @@ from typing import Any
 
 import pyarrow.parquet as pq
 
-from datagen.characters.contacts import CONTACT_PAIRS
+import schemas
 from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.runner import InputItem, discover_inputs
 from schemas.storage import Storage
 
 METADATA_FILE = "metadata.parquet"
-GAP_COLUMNS = tuple(CONTACT_PAIRS)
+GAP_PREFIX = "gap_"
+GAP_COLUMNS = tuple(field["name"] for field in schemas.schema_document("characters")["fields"]
+                    if field["name"].startswith(GAP_PREFIX))
 
 
 def character_metadata(meshes_dir: str | Path) -> dict[str, dict[str, Any]]:
