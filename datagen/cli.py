@@ -1,19 +1,108 @@
-"""`datagen`: the data-generation command line (characters, supervise, inspect, render...)."""
+"""`datagen`: the data-generation command line (characters, supervise, inspect, render...).
+
+Every stage is a command from STAGES, the registry of stages: its flags are the fields of
+option dataclasses (`schemas.options`), so `workflows` checks a workflow file's tables against
+the same declarations and calls the same `run` with the same values, on an engine it shares,
+without building or parsing a command line. `datagen run` (workflow files) is added by
+`workflows.cli`, which owns the console script.
+"""
 
 from __future__ import annotations
 
 import argparse
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 from datagen.geometry.tetwild import PRESETS, TetParams
-from datagen.jobs.options import add_job_options
+from datagen.jobs.options import JobOptions, add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
-from datagen.render.cli import add_render_parsers
-from schemas.engines import ENGINES, Engine, add_engine_options, command_engine
+from datagen.render.cli import OPTIONS as RENDER_OPTIONS
+from datagen.render.cli import _render_command, add_render_parsers
+from schemas.engines import Engine, add_engine_options, command_engine
+from schemas.options import Option, OptionFlag, add_options, option, option_flags
 from schemas.storage import absolute, local_folder, location
+
+Flags = tuple[tuple[type, Mapping[str, Option] | None], ...]
+Run = Callable[[argparse.Namespace, Engine | None], int]
+
+
+@dataclass(frozen=True)
+class StageCommand:
+    """A `datagen` stage: the option dataclasses whose fields are its flags, the mean shard size
+    of a runner stage (None for a mesh source that is not one), and `run`, which takes the
+    parsed values and the engine to share (None: the one its engine flags name)."""
+
+    name: str
+    flags: Flags
+    run: Run
+    shard_size: int | None = None
+
+    def options(self) -> list[OptionFlag]:
+        """Every flag the option dataclasses declare, in order."""
+        return [flag for cls, specs in self.flags for flag in option_flags(cls, specs)]
+
+    def namespace(self, values: Mapping[str, Any]) -> argparse.Namespace:
+        """What `datagen NAME` parses from flags that give `values` (by flag destination): the
+        flags not given hold their defaults, the engine flags name the local engine."""
+        unset = {flag.dest: flag.unset for flag in self.options()}
+        engine = {"engine": "local", "address": None, "workers": 1}
+        shard = {} if self.shard_size is None else {"shard_size": self.shard_size}
+        return argparse.Namespace(**{**unset, **engine, **shard, **values})
+
+
+@dataclass(frozen=True)
+class CharactersOptions:
+    """`datagen characters`: S x P anny bodies."""
+
+    out: str | Path = field(metadata=option("folder (or pyarrow.fs URI) for the meshes",
+                                            parse=location))
+    subjects: int = field(default=4, metadata=option("random body shapes"))
+    poses: int = field(default=4, metadata=option("random poses per subject"))
+    seed: int = field(default=0, metadata=option("seed of every random draw"))
+    topology: str = field(default="anny-noeyes-notongue", metadata=option(
+        "anny topology (the default is the single-piece watertight one)"))
+    quiet: bool = field(default=False, metadata=option("no progress bar"))
+
+
+@dataclass(frozen=True)
+class CreaturesOptions:
+    """The flags of `datagen creatures` (added by `_add_creatures`), as a workflow sets them."""
+
+    out: Path = field(metadata=option("folder for the meshes", parse=Path))
+    count: int = field(default=16, metadata=option("creatures to write"))
+    seed: int = field(default=0, metadata=option("seed of every random draw"))
+    quiet: bool = field(default=False, metadata=option("no progress bar"))
+
+
+@dataclass(frozen=True)
+class SuperviseOptions:
+    """`datagen supervise`: what is tetrahedralized how, and where the shards go."""
+
+    meshes: str | Path = field(metadata=option("folder (or pyarrow.fs URI) of mesh files",
+                                               parse=location))
+    out: str | Path = field(metadata=option("dataset folder or URI (DATA)", parse=location))
+    k: int = field(default=32, metadata=option("neighbours per point"))
+    quality: str = field(default="default", metadata=option(
+        "fTetWild preset: fast (~2.3k tet vertices for a 13k-vertex body), default (~3k), "
+        "fine (~6.5k)", choices=sorted(PRESETS)))
+    edge_length_fac: float | None = field(default=None, metadata=option(
+        "fTetWild: target edge length as a fraction of the bbox diagonal (overrides the "
+        "preset)"))
+    epsilon: float | None = field(default=None, metadata=option(
+        "fTetWild: envelope size as a fraction of the bbox diagonal (overrides the preset)"))
+    stop_energy: float | None = field(default=None, metadata=option(
+        "fTetWild: stop optimizing below this AMIPS energy (overrides the preset)"))
+    num_opt_iter: int | None = field(default=None, metadata=option(
+        "fTetWild: maximum optimization passes (overrides the preset)"))
+    seed: int = field(default=0, metadata=option("seed of the split assignment"))
+    timeout: float = field(default=600.0, metadata=option(
+        "seconds before one tetrahedralization is abandoned"))
+    tet_threads: int | None = field(default=None, metadata=option(
+        "fTetWild threads (default: all with one worker, else 1)"))
 
 
 def _characters(args: argparse.Namespace, engine: Engine | None = None) -> int:
@@ -42,7 +131,7 @@ def _tet_params(args: argparse.Namespace) -> TetParams:
         for name in ("edge_length_fac", "epsilon", "stop_energy", "num_opt_iter")
         if getattr(args, name) is not None
     }
-    return TetParams(**{**preset.__dict__, **overrides})
+    return TetParams(**{**asdict(preset), **overrides})
 
 
 def _tet_threads(args: argparse.Namespace) -> int:
@@ -110,31 +199,11 @@ def _add_supervise(commands: argparse._SubParsersAction) -> None:
         help="tetrahedralize meshes and write ground-truth L, M^-1 and KNN pair labels",
         description="Tetrahedralize every mesh under --meshes with fTetWild, compute the "
         "cotangent Laplacian and barycentric mass matrix with libigl, label each point's k "
-        "nearest neighbours, and write DATA/supervision/part-NNNNN.parquet. Reruns skip "
+        "nearest neighbours, and write DATA/supervision/part-*.parquet. Reruns skip "
         "committed shards; tet meshes are cached in DATA/cache/tets.",
     )
-    parser.add_argument("--meshes", type=location, required=True,
-                        help="folder (or pyarrow.fs URI) of mesh files")
-    parser.add_argument("--out", type=location, required=True,
-                        help="dataset folder or URI (DATA)")
-    parser.add_argument("--k", type=int, default=32, help="neighbours per point (default 32)")
-    parser.add_argument("--quality", choices=sorted(PRESETS), default="default",
-                        help="fTetWild preset: fast (~2.3k tet vertices for a 13k-vertex body), "
-                        "default (~3k), fine (~6.5k); default: %(default)s")
-    for name, kind, text in (
-        ("edge_length_fac", float, "target edge length as a fraction of the bbox diagonal"),
-        ("epsilon", float, "envelope size as a fraction of the bbox diagonal"),
-        ("stop_energy", float, "stop optimizing below this AMIPS energy"),
-        ("num_opt_iter", int, "maximum optimization passes"),
-    ):
-        parser.add_argument(f"--{name.replace('_', '-')}", dest=name, type=kind, default=None,
-                            help=f"fTetWild: {text} (overrides the preset)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the split assignment")
-    add_job_options(parser, shard_size=8)
-    parser.add_argument("--timeout", type=float, default=600.0,
-                        help="seconds before one tetrahedralization is abandoned")
-    parser.add_argument("--tet-threads", type=int, default=None,
-                        help="fTetWild threads (default: all with one worker, else 1)")
+    add_options(parser, SuperviseOptions)
+    add_job_options(parser, shard_size=STAGES["supervise"].shard_size)
     parser.set_defaults(func=_supervise)
 
 
@@ -145,15 +214,8 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
         description="Write S x P watertight body meshes (one file per subject and pose) and "
         "metadata.parquet. Vertex i corresponds across all meshes of a run.",
     )
-    parser.add_argument("--out", type=location, required=True,
-                        help="folder (or pyarrow.fs URI) for the meshes")
-    parser.add_argument("--subjects", type=int, default=4, help="random body shapes")
-    parser.add_argument("--poses", type=int, default=4, help="random poses per subject")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    parser.add_argument("--topology", default="anny-noeyes-notongue",
-                        help="anny topology (default: the single-piece watertight one)")
+    add_options(parser, CharactersOptions)
     add_engine_options(parser)
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_characters)
 
 
@@ -183,37 +245,22 @@ def _add_inspect(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_inspect)
 
 
-def _run(args: argparse.Namespace) -> int:
-    from workflows.execute import run_workflow
-    from workflows.recipe import load_workflow
-
-    workflow = load_workflow(args.workflow)
-    return run_workflow(workflow, args.out, engine=args.engine, address=args.address,
-                        workers=args.workers, quiet=args.quiet)
-
-
-def _add_run(commands: argparse._SubParsersAction) -> None:
-    parser = commands.add_parser(
-        "run", help="run a workflow file: mesh source, supervise, render, in order",
-        description="Run the stages a workflow TOML file names (see workflows/*.toml) into "
-        "OUT/meshes, OUT/data and OUT/render, skipping committed units, so a rerun resumes. "
-        "The file is checked first: an unknown key, a wrong type or a missing path is one "
-        "line naming it.")
-    parser.add_argument("workflow", type=Path, help="workflow file, e.g. workflows/demo.toml")
-    parser.add_argument("--out", type=location, required=True,
-                        help="output folder or pyarrow.fs URI")
-    parser.add_argument("--engine", choices=ENGINES, default=None,
-                        help="local or ray (default: the file's engine, else local)")
-    parser.add_argument("--address", default=None,
-                        help="Ray cluster address (default: the file's, else a local cluster)")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="local worker processes (default: the file's, else 1)")
-    parser.add_argument("--quiet", action="store_true", help="no progress bars")
-    parser.set_defaults(func=_run)
+STAGES: dict[str, StageCommand] = {
+    "characters": StageCommand("characters", ((CharactersOptions, None),), _characters),
+    # creatures runs in-process and takes no engine yet (it is being made a runner stage)
+    "creatures": StageCommand("creatures", ((CreaturesOptions, None),),
+                              lambda args, engine: _creatures(args)),
+    "supervise": StageCommand("supervise", ((SuperviseOptions, None), (JobOptions, None)),
+                              _supervise, shard_size=8),
+    "render": StageCommand("render", (*RENDER_OPTIONS.items(), (JobOptions, None)),
+                           _render_command, shard_size=4),
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The `datagen` parser with every subcommand."""
+def build_parser(*extensions: Callable[[argparse._SubParsersAction], None]
+                 ) -> argparse.ArgumentParser:
+    """The `datagen` parser with every stage command and `inspect`, then what each extension
+    adds to its commands (`workflows.cli` adds `run`)."""
     parser = argparse.ArgumentParser(
         prog="datagen",
         description="Pop-Out Motion data generation: meshes in, versioned Parquet shards out.",
@@ -224,15 +271,17 @@ def build_parser() -> argparse.ArgumentParser:
     _add_supervise(commands)
     _add_inspect(commands)
     add_render_parsers(commands)
-    _add_run(commands)
+    for extend in extensions:
+        extend(commands)
     return parser
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the `datagen` console script."""
+def run_command(parser: argparse.ArgumentParser, argv: Sequence[str] | None = None) -> int:
+    """Parse `argv` with `parser` and run the chosen command; a user's error is one line
+    (exit 2), an interrupt keeps what is committed (exit 130)."""
     os.environ.setdefault("ANNY_CACHE_DIR", str(Path(".cache/anny").resolve()))
     os.environ.setdefault("WARP_CACHE_PATH", str(Path(".cache/warp").resolve()))
-    args = build_parser().parse_args(argv)
+    args = parser.parse_args(argv)
     try:
         return args.func(args)
     except (FileNotFoundError, NotADirectoryError, ValueError, RuntimeError) as exc:
@@ -242,6 +291,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("interrupted: committed shards are kept; rerun the same command to resume",
               file=sys.stderr)
         return 130
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The stage commands without `run` (the `datagen` console script is `workflows.cli`)."""
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":

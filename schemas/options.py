@@ -10,7 +10,9 @@ A field's annotation decides its flag: `bool` is a switch that sets the opposite
 default (`--name`, or `--no-name` for a field that defaults to True); `tuple[T, T]` takes two
 values (metavar LOW HIGH), `tuple[T, ...]` one or more, or one `sep`-separated argument;
 `T | None` reads a T. `Option.const` makes any field a switch that sets that value. A switch
-is True in the namespace when given (`args.no_kps`), as with argparse's "store_true".
+is True in the namespace when given (`args.no_kps`), as with argparse's "store_true". A field
+without a default is a required flag. `option_flags` lists the flags, so that other front ends
+(a workflow file's tables) check and fill the same values without an argparse parser.
 
 Why a helper and not a dataclass CLI library (simple-parsing, jsonargparse, tyro): the commands
 keep spellings that do not follow from field names (`--no-kps` sets `pair_sampling="uniform"`,
@@ -92,7 +94,7 @@ def add_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: 
         defaults), so `option_values` returns only what the command line sets: for values that
         override a preset.
     """
-    for flag in _flags(cls, specs):
+    for flag in option_flags(cls, specs):
         settings: dict[str, Any] = {"dest": flag.dest}
         if flag.spec.choices is not None:
             settings["choices"] = flag.spec.choices
@@ -102,6 +104,9 @@ def add_options(parser: argparse.ArgumentParser | argparse._ArgumentGroup, cls: 
             settings.update(action="store_true", default=False)
         else:
             settings.update(_arity(flag.kind, flag.spec), default=flag.default)
+        if flag.required:
+            settings.update(required=True)
+            settings.pop("default")
         if override:
             settings["default"] = argparse.SUPPRESS
         parser.add_argument(flag.flag, help=_help(flag, override), **settings)
@@ -112,7 +117,7 @@ def option_values(args: argparse.Namespace, cls: type, *,
     """Field values of `cls` that a namespace parsed by `add_options` holds (lists as tuples;
     a switch given gives its value, one not given the field's default)."""
     values = {}
-    for flag in _flags(cls, specs):
+    for flag in option_flags(cls, specs):
         if not hasattr(args, flag.dest):
             continue
         value = getattr(args, flag.dest)
@@ -122,8 +127,9 @@ def option_values(args: argparse.Namespace, cls: type, *,
     return values
 
 
-class _Flag(NamedTuple):
-    """One option field as a flag: `switch` flags take no value and set `const`."""
+class OptionFlag(NamedTuple):
+    """One option field as a flag: `switch` flags take no value and set `const`; `kind` is the
+    field's type without `| None`; `required` fields have no default."""
 
     name: str
     spec: Option
@@ -133,9 +139,15 @@ class _Flag(NamedTuple):
     dest: str
     switch: bool
     const: Any
+    required: bool
+
+    @property
+    def unset(self) -> Any:
+        """What a parsed namespace holds for the flag when it is not given."""
+        return False if self.switch else self.default
 
 
-def _flags(cls: type, specs: Mapping[str, Option] | None) -> list[_Flag]:
+def option_flags(cls: type, specs: Mapping[str, Option] | None = None) -> list[OptionFlag]:
     """The option fields of `cls` in field order; names in `specs` that are not fields are an
     error."""
     fields = dataclasses.fields(cls)
@@ -155,8 +167,10 @@ def _flags(cls: type, specs: Mapping[str, Option] | None) -> list[_Flag]:
         negated = kind is bool and spec.const is _SWITCH and default is True
         flag = spec.flag or f"--{'no-' if negated else ''}{field.name.replace('_', '-')}"
         const = (not default) if spec.const is _SWITCH else spec.const
-        out.append(_Flag(field.name, spec, kind, default, flag,
-                         flag.lstrip("-").replace("-", "_"), switch, const))
+        required = (field.default is dataclasses.MISSING
+                    and field.default_factory is dataclasses.MISSING)
+        out.append(OptionFlag(field.name, spec, kind, default, flag,
+                              flag.lstrip("-").replace("-", "_"), switch, const, required))
     return out
 
 
@@ -205,7 +219,7 @@ def _separated(element: Callable[[str], Any], sep: str) -> Callable[[str], tuple
     return parse
 
 
-def _help(flag: _Flag, override: bool) -> str:
+def _help(flag: OptionFlag, override: bool) -> str:
     """The help text, with the default appended where there is one to show."""
     if override or flag.switch:
         return flag.spec.help

@@ -20,7 +20,7 @@ def run_datagen(*args: str, check: bool = True) -> subprocess.CompletedProcess:
     """Run the real `datagen` command line in a child process."""
     env = {**os.environ, "ANNY_CACHE_DIR": str(REPO / ".cache/anny"),
            "WARP_CACHE_PATH": str(REPO / ".cache/warp")}
-    done = subprocess.run([sys.executable, "-m", "datagen.cli", *args], capture_output=True,
+    done = subprocess.run([sys.executable, "-m", "workflows.cli", *args], capture_output=True,
                           text=True, env=env, cwd=REPO, check=False)
     if check and done.returncode != 0:
         raise AssertionError(f"datagen {' '.join(args)} exited {done.returncode}:\n"

@@ -3,8 +3,9 @@
 Layout under `--out` (a folder or a `pyarrow.fs` URI): `meshes/` (when the workflow makes its
 meshes), `data/` (supervise: `data/supervision/part-*.parquet`, what `train --shards` and
 `popout evaluate` read) and `render/` (`render/render/` and `render/recon_samples/`). Every
-stage is the same command line `datagen STAGE` runs, so a rerun skips what is committed and
-resumes a killed run.
+stage runs the same `datagen.cli.STAGES` command that `datagen STAGE` runs, with the workflow's
+values and one engine shared by all, so a rerun skips what is committed and resumes a killed
+run.
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from datagen.cli import STAGES
 from schemas.engines import Engine, make_engine
 from schemas.storage import is_uri
-from workflows.recipe import Workflow
+from workflows.workflow_file import Workflow
 
 FOLDERS = {"supervise": "data", "render": "render"}
 
@@ -32,17 +34,27 @@ def stage_folders(out: str | Path) -> dict[str, str | Path]:
 
 
 def workflow_engine(workflow: Workflow, engine: str | None = None, address: str | None = None,
-                    workers: int | None = None) -> tuple[Engine, list[str]]:
-    """The engine of a run (command-line choices over the file's) and its flags for the stage
-    command lines."""
+                    workers: int | None = None) -> tuple[Engine, dict[str, Any]]:
+    """The engine of a run (command-line choices over the file's) and the values of the engine
+    flags the stages see."""
     name = engine or workflow.engine
     address = address or workflow.address
     workers = workers or workflow.workers
     options: dict[str, Any] = dict(workflow.ray) if name == "ray" else {}
-    flags = ["--engine", name, "--workers", str(workers)]
-    if address:
-        flags += ["--address", address]
+    flags = {"engine": name, "workers": workers, "address": address}
     return make_engine(name, workers=workers, address=address, **options), flags
+
+
+def workflow_steps(workflow: Workflow, out: str | Path) -> list[tuple[str, dict[str, Any]]]:
+    """The stage commands of a run into `out` in order, each with its values and folders."""
+    meshes = workflow.meshes or below(out, "meshes")
+    steps = []
+    if workflow.source is not None:
+        command, values = workflow.source
+        steps.append((command, {**values, "out": meshes}))
+    for stage, values in workflow.stages.items():
+        steps.append((stage, {**values, "meshes": meshes, "out": stage_folders(out)[stage]}))
+    return steps
 
 
 def run_workflow(workflow: Workflow, out: str | Path, engine: str | None = None,
@@ -50,25 +62,13 @@ def run_workflow(workflow: Workflow, out: str | Path, engine: str | None = None,
                  quiet: bool = False) -> int:
     """Run every step of `workflow` into `out`; the exit status is the worst step's (1 when
     some input failed, the failures tables say which)."""
-    from datagen.cli import build_parser
-
-    meshes = workflow.meshes or below(out, "meshes")
-    quiet_flag = ["--quiet"] if quiet else []
     status = 0
     runner, engine_flags = workflow_engine(workflow, engine, address, workers)
     with runner:
-        steps = []
-        if workflow.source is not None:
-            command, flags = workflow.source
-            extra = engine_flags if command == "characters" else []
-            steps.append([command, *flags, *extra, "--out", str(meshes), *quiet_flag])
-        for stage, flags in workflow.stages.items():
-            steps.append([stage, *flags, *engine_flags, "--meshes", str(meshes),
-                          "--out", str(stage_folders(out)[stage]), *quiet_flag])
-        for argv in steps:
-            print(f"== datagen {' '.join(argv)}", flush=True)
-            args = build_parser().parse_args(argv)
-            code = args.func(args, runner) if hasattr(args, "engine") else args.func(args)
+        for command, values in workflow_steps(workflow, out):
+            print(f"== datagen {command} --out {values['out']}", flush=True)
+            stage = STAGES[command]
+            code = stage.run(stage.namespace({**values, **engine_flags, "quiet": quiet}), runner)
             if code >= 2:
                 return code
             status = max(status, code)

@@ -1,27 +1,37 @@
-"""Command-line options every runner-backed stage shares (splits, sharding, engine)."""
+"""Command-line options every runner-backed stage shares (splits, sharding, engine), declared
+once as JobOptions' fields so that `datagen STAGE` flags and a workflow's keys agree."""
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 
 from schemas.engines import add_engine_options, command_engine
+from schemas.options import add_options, option
 
 # `command_engine` is imported from here by datagen/render/cli.py; the engine flags and the
 # engine a command runs on are `schemas.engines`' now.
-__all__ = ["add_job_options", "command_engine"]
+__all__ = ["JobOptions", "add_job_options", "command_engine"]
+
+
+@dataclass(frozen=True)
+class JobOptions:
+    """How a stage's inputs are split and its units rerun (the shard size is per stage)."""
+
+    split_by: str = field(default="auto", metadata=option(
+        "group key kept within one split; auto = subject when a characters metadata table is "
+        "present, else the file stem", choices=("auto", "subject", "stem", "source")))
+    split_fractions: tuple[float, float, float] = field(
+        default=(0.8, 0.1, 0.1), metadata=option("train, val and test shares",
+                                                 metavar=("TRAIN", "VAL", "TEST")))
+    retry_failed: bool = field(default=False, metadata=option(
+        "recompute committed units that had failures"))
+    quiet: bool = field(default=False, metadata=option("no progress bar"))
 
 
 def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:
-    """Add --split-by, --split-fractions, --shard-size, the engine options, --retry-failed,
-    --quiet."""
-    parser.add_argument("--split-by", choices=("auto", "subject", "stem", "source"),
-                        default="auto", help="group key kept within one split; auto = subject "
-                        "when a characters metadata table is present, else the file stem")
-    parser.add_argument("--split-fractions", type=float, nargs=3, default=(0.8, 0.1, 0.1),
-                        metavar=("TRAIN", "VAL", "TEST"), help="default: 0.8 0.1 0.1")
+    """Add JobOptions' flags, --shard-size (default `shard_size`) and the engine options."""
+    add_options(parser, JobOptions)
     parser.add_argument("--shard-size", type=int, default=shard_size,
-                        help=f"meshes per shard (default {shard_size})")
+                        help=f"meshes per shard, on average (default {shard_size})")
     add_engine_options(parser)
-    parser.add_argument("--retry-failed", action="store_true",
-                        help="recompute committed units that had failures")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -19,7 +19,7 @@ from tests.fixtures.meshes import write_good_meshes
 from tests.workflows.stages import KIND, text_inputs, text_stage
 from workflows.execute import run_workflow, stage_folders
 from workflows.ray_engine import RayEngine
-from workflows.recipe import check_workflow
+from workflows.workflow_file import check_workflow
 
 REPO = Path(__file__).resolve().parents[2]
 DRIVER = """

@@ -5,26 +5,28 @@ A workflow has a top-level `seed` (every stage's seed), an optional engine (`eng
 (`meshes = "DIR"` relative to the file or a URI, or a `[characters]` or `[creatures]` table), the
 `[splits]` every stage shares, and a table per stage to run (`[supervise]`, `[render]`). A stage
 table's keys are that stage command's flags with underscores (`shard_size`, `views`,
-`quality`...), checked against the command's own parser, so a flag and its key never disagree.
-Every problem is one line naming the file and the key or path.
+`quality`...), checked against the option dataclasses the command's flags are made from
+(`datagen.cli.STAGES`), so a flag and its key never disagree. Every problem is one line naming
+the file and the key or path.
 """
 
 from __future__ import annotations
 
-import argparse
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from datagen.cli import STAGES as COMMANDS
 from schemas.engines import ENGINES
+from schemas.options import OptionFlag
 from schemas.storage import Storage, is_uri
 
 SOURCES = ("characters", "creatures")
 STAGES = ("supervise", "render")
 # Flags a workflow sets itself: per stage from `seed`, `[splits]`, the engine and the layout.
-RESERVED = {"help", "out", "meshes", "seed", "split_by", "split_fractions", "engine",
-            "address", "workers", "retry_failed", "quiet"}
+RESERVED = {"out", "meshes", "seed", "split_by", "split_fractions", "retry_failed", "quiet"}
 RAY_KEYS = {"num_cpus": int, "cpus_per_unit": float, "max_retries": int,
             "unit_timeout": float, "in_flight": int}
 TOP_KEYS = {"seed", "engine", "workers", "address", "meshes", "splits", "ray", *SOURCES,
@@ -40,11 +42,12 @@ class WorkflowError(ValueError):
 
 @dataclass(frozen=True)
 class Workflow:
-    """A checked workflow: the stage command lines it stands for, in order.
+    """A checked workflow: the stage commands it runs, in order, with their values.
 
-    `source` is the mesh source's command line (None with a mesh directory), `stages` the
-    supervise and render command lines by stage name; none of them holds the `--meshes` and
-    `--out` folders or the engine flags, which `workflows.execute` adds.
+    `source` is the mesh source's command and values (None with a mesh directory), `stages` the
+    supervise and render values by stage name, each by flag destination (`views`,
+    `split_fractions`); none of them holds the `meshes` and `out` folders, which
+    `workflows.execute` adds.
     """
 
     path: Path
@@ -54,8 +57,8 @@ class Workflow:
     address: str | None = None
     ray: dict[str, Any] = field(default_factory=dict)
     meshes: str | Path | None = None
-    source: tuple[str, list[str]] | None = None
-    stages: dict[str, list[str]] = field(default_factory=dict)
+    source: tuple[str, dict[str, Any]] | None = None
+    stages: dict[str, dict[str, Any]] = field(default_factory=dict)
 
 
 def load_workflow(path: Path) -> Workflow:
@@ -88,12 +91,12 @@ def check_workflow(document: dict[str, Any], path: Path) -> Workflow:
     for key, kind in RAY_KEYS.items():
         _typed(ray_options, key, kind, where, "ray.", None)
     meshes, source = _mesh_source(document, path, seed)
-    split_args = _split_args(_typed(document, "splits", dict, where, "", {}), where)
+    splits = _splits(_typed(document, "splits", dict, where, "", {}), where)
     stages = {}
     for stage in STAGES:
         if stage in document:
             table = _typed(document, stage, dict, where, "")
-            stages[stage] = [*_flags(stage, table, where), "--seed", str(seed), *split_args]
+            stages[stage] = {**_values(stage, table, where), "seed": seed, **splits}
     if not stages and source is None:
         raise WorkflowError(f"{where}: nothing to run: add a [supervise] or [render] table")
     return Workflow(path, seed, engine, _typed(document, "workers", int, where, "", 1),
@@ -102,7 +105,7 @@ def check_workflow(document: dict[str, Any], path: Path) -> Workflow:
 
 
 def _mesh_source(document: dict[str, Any], path: Path,
-                 seed: int) -> tuple[str | Path | None, tuple[str, list[str]] | None]:
+                 seed: int) -> tuple[str | Path | None, tuple[str, dict[str, Any]] | None]:
     where = path.name
     given = [key for key in ("meshes", *SOURCES) if key in document]
     if len(given) != 1:
@@ -120,64 +123,68 @@ def _mesh_source(document: dict[str, Any], path: Path,
         return folder, None
     name = given[0]
     table = _typed(document, name, dict, where, "")
-    return None, (name, [*_flags(name, table, where), "--seed", str(seed)])
+    return None, (name, {**_values(name, table, where), "seed": seed})
 
 
-def _split_args(table: dict[str, Any], where: str) -> list[str]:
+def _splits(table: dict[str, Any], where: str) -> dict[str, Any]:
     _known(table, set(SPLIT_KEYS), where, "splits.")
-    args = []
+    values: dict[str, Any] = {}
     if "by" in table:
-        args += ["--split-by", _typed(table, "by", str, where, "splits.")]
+        values["split_by"] = _typed(table, "by", str, where, "splits.")
     if "fractions" in table:
         fractions = _typed(table, "fractions", list, where, "splits.")
         if len(fractions) != 3 or not all(_is(v, float) for v in fractions):
             raise WorkflowError(f"{where}: splits.fractions must be three numbers (train, val, "
                                 f"test), got {fractions!r}")
-        args += ["--split-fractions", *map(str, fractions)]
-    return args
+        values["split_fractions"] = tuple(float(v) for v in fractions)
+    return values
 
 
-def _flags(command: str, table: dict[str, Any], where: str) -> list[str]:
-    """The command-line flags of `command` that a stage table stands for, type-checked
-    against the command's own parser."""
-    actions = {a.dest: a for a in _subparser(command)._actions if a.dest not in RESERVED}
-    _known(table, set(actions), where, f"{command}.")
-    args: list[str] = []
+def _values(command: str, table: dict[str, Any], where: str) -> dict[str, Any]:
+    """The values of `command`'s flags that a stage table sets, by flag destination, checked
+    against the option fields the flags are made from."""
+    stage = COMMANDS[command]
+    flags = {flag.dest: flag for flag in stage.options() if flag.dest not in RESERVED}
+    allowed = set(flags) | ({"shard_size"} if stage.shard_size is not None else set())
+    _known(table, allowed, where, f"{command}.")
+    values = {}
     for key, value in table.items():
-        args += _flag(actions[key], value, f"{where}: {command}.{key}")
-    return args
+        name = f"{where}: {command}.{key}"
+        if key == "shard_size":
+            values[key] = _checked(value, int, None, name)
+        else:
+            values[key] = _flag_value(flags[key], value, name)
+    return values
 
 
-def _flag(action: argparse.Action, value: Any, name: str) -> list[str]:
-    flag = action.option_strings[-1]
-    if isinstance(action, argparse._StoreTrueAction):
-        if not isinstance(value, bool):
-            raise WorkflowError(f"{name} must be true or false, got {value!r}")
-        return [flag] if value else []
-    kind = action.type if action.type in (int, float) else str
-    if action.nargs is None:
-        values = [value]
-    else:
-        count = action.nargs if isinstance(action.nargs, int) else None
-        if not isinstance(value, list) or not value or (count and len(value) != count):
-            raise WorkflowError(f"{name} must be a list of {count or 'one or more'} values, "
-                                f"got {value!r}")
-        values = value
-    for element in values:
-        if not _is(element, kind):
-            raise WorkflowError(f"{name} must be {TYPE_NAMES[kind]}, got {element!r}")
-        if action.choices is not None and element not in action.choices:
-            raise WorkflowError(f"{name} must be one of {', '.join(map(str, action.choices))}, "
-                                f"got {element!r}")
-    return [flag, *map(str, values)]
+def _flag_value(flag: OptionFlag, value: Any, name: str) -> Any:
+    """A TOML value as the parsed flag holds it: a switch's bool, a tuple flag's list of
+    elements, else one element."""
+    if flag.switch:
+        return _checked(value, bool, None, name)
+    if typing.get_origin(flag.kind) is not tuple:
+        return _checked(value, flag.spec.parse or flag.kind, flag.spec.choices, name)
+    elements = typing.get_args(flag.kind)
+    count = None if elements[-1] is Ellipsis or flag.spec.sep else len(elements)
+    if not isinstance(value, list) or not value or (count and len(value) != count):
+        raise WorkflowError(f"{name} must be a list of {count or 'one or more'} values, "
+                            f"got {value!r}")
+    return tuple(_checked(v, flag.spec.parse or elements[0], flag.spec.choices, name)
+                 for v in value)
 
 
-def _subparser(command: str) -> argparse.ArgumentParser:
-    from datagen.cli import build_parser
-
-    commands = next(a for a in build_parser()._actions
-                    if isinstance(a, argparse._SubParsersAction))
-    return commands.choices[command]
+def _checked(value: Any, kind: Any, choices: Any, name: str) -> Any:
+    """One TOML element checked as a flag of type `kind` reads it (a number for a float, a
+    string for any other type, which then reads it)."""
+    plain = kind if kind in (int, float, bool) else str
+    if not _is(value, plain):
+        raise WorkflowError(f"{name} must be {TYPE_NAMES[plain]}, got {value!r}")
+    if choices is not None and value not in choices:
+        raise WorkflowError(f"{name} must be one of {', '.join(map(str, choices))}, "
+                            f"got {value!r}")
+    if plain is str and kind is not str:
+        return kind(value)
+    return float(value) if plain is float else value
 
 
 def _is(value: Any, kind: type) -> bool:

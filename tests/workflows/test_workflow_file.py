@@ -10,7 +10,7 @@ import trimesh
 from datagen.jobs.manifest import committed_shards
 from schemas.conventions import SPLITS, assign_split
 from tests.conftest import run_datagen
-from workflows.recipe import WorkflowError, check_workflow, load_workflow
+from workflows.workflow_file import WorkflowError, check_workflow, load_workflow
 
 WORKFLOWS = Path(__file__).resolve().parents[2] / "workflows"
 
@@ -28,25 +28,22 @@ def test_the_shipped_workflows_load(name: str) -> None:
 
 def test_the_demo_puts_a_subject_in_every_split() -> None:
     workflow = load_workflow(WORKFLOWS / "demo.toml")
-    command, flags = workflow.source
-    subjects = int(flags[flags.index("--subjects") + 1])
-    supervise = workflow.stages["supervise"]
-    at = supervise.index("--split-fractions") + 1
-    fractions = tuple(float(f) for f in supervise[at:at + 3])
+    command, values = workflow.source
+    fractions = workflow.stages["supervise"]["split_fractions"]
     splits = {assign_split(f"subject-{s:04d}", workflow.seed, fractions)
-              for s in range(subjects)}
+              for s in range(values["subjects"])}
     assert command == "characters" and splits == set(SPLITS)
 
 
-def test_stage_tables_become_the_stage_command_lines(tmp_path: Path) -> None:
+def test_stage_tables_become_the_stage_values(tmp_path: Path) -> None:
     document = {**_base(tmp_path), "render": {"views": 2, "fill": [0.5, 0.8],
                                               "require_watertight": True},
                 "splits": {"by": "stem", "fractions": [0.5, 0.25, 0.25]}}
     workflow = check_workflow(document, tmp_path / "w.toml")
     assert workflow.meshes == (tmp_path / "meshes").resolve() and workflow.source is None
-    assert workflow.stages["render"] == [
-        "--views", "2", "--fill", "0.5", "0.8", "--require-watertight", "--seed", "0",
-        "--split-by", "stem", "--split-fractions", "0.5", "0.25", "0.25"]
+    assert workflow.stages["render"] == {
+        "views": 2, "fill": (0.5, 0.8), "require_watertight": True, "seed": 0,
+        "split_by": "stem", "split_fractions": (0.5, 0.25, 0.25)}
 
 
 @pytest.mark.parametrize(("change", "message"), [
