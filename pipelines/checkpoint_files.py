@@ -13,15 +13,36 @@ import torch
 
 import schemas
 
+KIND_KEY = "kind"
+
 
 @dataclass(frozen=True)
 class CheckpointKind:
-    """What marks a checkpoint as one network's (`markers`, stored in the file's dict), its
-    name in errors, and the command that writes it."""
+    """What marks a checkpoint as one network's (`markers`, stored in the file's dict; they
+    name the kind under KIND_KEY, so one network's file is never read as another's), its name
+    in errors, and the command that writes it. `unnamed_ok` accepts files without KIND_KEY:
+    those written before checkpoints named their kind."""
 
     name: str
     writer: str
     markers: dict[str, Any] = field(default_factory=dict)
+    unnamed_ok: bool = False
+
+    def __post_init__(self) -> None:
+        if KIND_KEY not in self.markers:
+            raise TypeError(f"the {self.name} checkpoint kind must name itself in its "
+                            f"markers under {KIND_KEY!r}")
+
+    def mismatch(self, state: Any) -> str | None:
+        """Why `state` (a loaded file) is not a checkpoint of this kind, or None when it is."""
+        if not isinstance(state, dict):
+            return "not a checkpoint dict"
+        named = state.get(KIND_KEY, self.markers[KIND_KEY] if self.unnamed_ok else None)
+        if named != self.markers[KIND_KEY]:
+            return f"it is a {named} checkpoint" if isinstance(named, str) else "no kind marker"
+        wrong = [k for k, v in self.markers.items() if k != KIND_KEY and state.get(k) != v]
+        return ", ".join(f"{k} {state.get(k)} instead of {self.markers[k]}"
+                         for k in wrong) or None
 
 
 def save_state(path: Path, state: dict[str, Any], kind: CheckpointKind) -> None:
@@ -42,8 +63,8 @@ def load_state(path: Path, kind: CheckpointKind) -> dict[str, Any]:
         raise ValueError(f"{path} is not a readable {kind.name} checkpoint "
                          f"({type(exc).__name__} from torch.load); give a RUN/best.pt or "
                          f"RUN/last.pt that {kind.writer} wrote") from exc
-    if not isinstance(state, dict) or any(state.get(k) != v for k, v in kind.markers.items()):
-        marks = ", ".join(f"{k} {v}" for k, v in kind.markers.items())
-        raise ValueError(f"{path} is not a {kind.name} checkpoint ({marks}) written by "
-                         f"{kind.writer}")
+    problem = kind.mismatch(state)
+    if problem is not None:
+        raise ValueError(f"{path} is not a {kind.name} checkpoint ({problem}); give one that "
+                         f"{kind.writer} wrote")
     return state

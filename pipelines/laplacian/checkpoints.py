@@ -1,9 +1,10 @@
 """Laplacian-network checkpoint files: writing, weights-only reading, format and config checks.
 
 A checkpoint is a dict of tensors, numbers and strings only, so it loads with
-`torch.load(weights_only=True)`: `format` (CHECKPOINT_FORMAT), `model_config` and
-`train_config` (JSON), `model` (the state dict) and, from training, `optimizer`, `schedule`,
-`progress` and `rng` (RNG states as byte tensors).
+`torch.load(weights_only=True)`: `format` (CHECKPOINT_FORMAT) and `kind` ("laplacian"; files
+written before checkpoints named their kind have none, and are read as this kind),
+`model_config` and `train_config` (JSON), `model` (the state dict) and, from training,
+`optimizer`, `schedule`, `progress` and `rng` (RNG states as byte tensors).
 """
 
 from __future__ import annotations
@@ -15,7 +16,9 @@ from typing import Any, Protocol
 from pipelines.checkpoint_files import CheckpointKind, load_state, save_state
 
 CHECKPOINT_FORMAT = 1
-LAPLACIAN_KIND = CheckpointKind("Laplacian-network", "`train`", {"format": CHECKPOINT_FORMAT})
+LAPLACIAN_KIND = CheckpointKind("Laplacian-network", "`train`",
+                                {"format": CHECKPOINT_FORMAT, "kind": "laplacian"},
+                                unnamed_ok=True)
 
 
 class JsonConfig(Protocol):
