@@ -31,6 +31,7 @@ from scipy.sparse.csgraph import connected_components
 from datagen.geometry import usable_cpus
 from pipelines.deform.bbw_settings import DEFAULT_SETTINGS, BBWSettings
 from pipelines.deform.bbw_workers import solve_handles
+from pipelines.errors import CommandError
 
 __all__ = [
     "DEFAULT_SETTINGS",
@@ -42,7 +43,7 @@ __all__ = [
     "solve_bbw",
 ]
 
-class BBWConvergenceError(RuntimeError):
+class BBWConvergenceError(CommandError):
     """The interior-point iteration did not converge within its step budget."""
 
 

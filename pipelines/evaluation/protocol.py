@@ -24,6 +24,7 @@ from tqdm import tqdm
 from pipelines.data.index import index_shards, spread
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
+from pipelines.errors import CommandError
 from pipelines.evaluation.cache import CachedWeights, WeightCache
 from pipelines.evaluation.methods import (
     MAIN,
@@ -50,7 +51,7 @@ REFERENCE = "reference"
 _surfaces = functools.lru_cache(maxsize=64)(read_surface)
 
 
-class LostShapeError(RuntimeError):
+class LostShapeError(CommandError):
     """A shape whose work the engine lost (a worker that died past its retries)."""
 
 
