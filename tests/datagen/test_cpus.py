@@ -37,6 +37,10 @@ def test_a_process_started_on_fewer_cpus_reports_its_mask() -> None:
         assert machine >= len(allowed)
 
 
-@pytest.mark.skipif(hasattr(os, "sched_getaffinity"), reason="the OS has affinity masks")
-def test_without_affinity_it_reports_the_core_count() -> None:
-    assert usable_cpus() == (os.cpu_count() or 1)
+def test_without_affinity_it_reports_the_core_count(monkeypatch: pytest.MonkeyPatch) -> None:
+    # An OS without affinity masks (macOS, Windows), here on any OS: the call is removed.
+    monkeypatch.delattr(os, "sched_getaffinity", raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 7)
+    assert usable_cpus() == 7
+    monkeypatch.setattr(os, "cpu_count", lambda: None)  # "cannot be determined"
+    assert usable_cpus() == 1
