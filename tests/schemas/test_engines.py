@@ -1,5 +1,5 @@
-"""The local engine: in-process and process-pool runs write the same shards, and engine
-choices on the command line are checked."""
+"""The local engine: in-process and process-pool runs write the same shards; engines are found by
+name, and engine choices on the command line are checked."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from datagen.jobs.runner import run_stage
-from schemas.engines import LocalEngine, make_engine
+from schemas.engines import LocalEngine, engine_class, make_engine
 from tests.workflows.stages import KIND, text_inputs, text_stage
 
 
@@ -38,3 +38,9 @@ def test_a_process_pool_writes_what_one_process_writes(tmp_path: Path) -> None:
 def test_bad_engine_choices_are_one_line(name: str, options: dict, message: str) -> None:
     with pytest.raises(ValueError, match=message):
         make_engine(name, **options)
+
+
+def test_the_ray_engine_is_found_by_name() -> None:
+    from workflows.ray_engine import RayEngine
+
+    assert engine_class("ray") is RayEngine and engine_class("local") is LocalEngine
