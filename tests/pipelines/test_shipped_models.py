@@ -1,23 +1,25 @@
-"""The checkpoints under models/: present, small enough to ship, loadable by the commands that
-default to them, and documented in models/README.md."""
+"""The checkpoints under models/: present, small enough to ship, documented in models/README.md,
+and the Laplacian network as good on held-out bodies as when it was shipped."""
 
 from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 import torch
 
-from pipelines.inference.predict import (
-    assemble_prediction,
-    inference_settings,
-    load_model,
-    predict_pairs,
+from pipelines.deform.handles import farthest_point_handles
+from pipelines.evaluation.methods import (
+    BASELINES,
+    SolverSettings,
+    ground_truth_method,
+    learned_method,
 )
+from pipelines.evaluation.metrics import weight_l1
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.reconstruction.reconstruct import load_reconstructor
 from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, MODELS
+from tests.fixtures.heldout import SHAPES, heldout_shape
 
 LIMIT_BYTES = 25 * 2**20
 
@@ -38,14 +40,25 @@ def test_shipped_reconstructor_loads_and_answers_an_image():
     assert logits.shape[-2:] == (1, 5) and torch.isfinite(logits).all()
 
 
-def test_shipped_laplacian_is_calibrated_and_predicts_a_symmetric_operator():
+def test_shipped_laplacian_is_calibrated():
     state = load_checkpoint(DEFAULT_LAPLACIAN)
     assert "inference" in state and json.loads(state["calibration"])
-    settings = inference_settings(DEFAULT_LAPLACIAN)
-    model, _ = load_model(DEFAULT_LAPLACIAN)
-    points = np.random.default_rng(0).normal(size=(400, 3))
-    points /= np.linalg.norm(points, axis=1).max()
-    prediction = predict_pairs(model, points)
-    L = assemble_prediction(len(points), prediction, settings)
-    assert L.shape == (400, 400) and abs(L - L.T).max() < 1e-6
-    assert np.all(prediction.inv_mass > 0)
+
+
+# Weight L1 (x100, 16 handles) of the shipped network on the stored held-out shapes, measured
+# when they were stored (NMLap: 1.016 and 1.079); the bounds leave 15% for another machine.
+MEASURED = {"subject-0008/pose-00": 0.685, "subject-0012/pose-02": 0.779}
+
+
+@pytest.mark.parametrize("mesh_id", SHAPES)
+def test_shipped_laplacian_beats_nmlap_on_held_out_bodies(mesh_id: str) -> None:
+    shape = heldout_shape(mesh_id)
+    settings = SolverSettings(workers=1)
+    handles = farthest_point_handles(shape.points, 16, seed=0)
+    truth = ground_truth_method(settings).prepare(shape)(handles)
+    points = shape.points_only()
+    learned = weight_l1(truth, learned_method(DEFAULT_LAPLACIAN, "cpu", settings)
+                        .prepare(points)(handles))
+    nmlap = weight_l1(truth, BASELINES["nmlap"](settings).prepare(points)(handles))
+    assert learned < 1.15 * MEASURED[mesh_id]
+    assert learned < 0.8 * nmlap
