@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
 import shutil
 from pathlib import Path
 
@@ -37,6 +38,7 @@ from pipelines.evaluation.protocol import (
 from pipelines.evaluation.shapes import EvalShape, load_shape, read_surface
 from pipelines.evaluation.tables import write_tables
 from pipelines.inference.predict import InferenceSettings, inference_settings
+from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.training.cli import main as train
 from tests.conftest import run_datagen
 from tests.fixtures.pictures import pixels, saturated
@@ -308,7 +310,11 @@ def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
     printed = capsys.readouterr().out
     assert "threshold 0: Weight L1" in printed and "threshold 0.5: Weight L1" in printed
     chosen = inference_settings(calibrated)
-    assert chosen.rule == "union" and chosen.edge_threshold in (0.0, 0.5)
+    table = json.loads(load_checkpoint(calibrated)["calibration"])
+    assert sorted(row["threshold"] for row in table) == [0.0, 0.5]
+    lowest = min((row for row in table if row["failures"] == 0),
+                 key=lambda row: (row["weight_l1"], row["threshold"]))
+    assert chosen.rule == "union" and chosen.edge_threshold == lowest["threshold"]
     assert f"edge threshold {chosen.edge_threshold:g}" in printed
     with pytest.raises(SystemExit):  # argparse refuses the test split
         popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint", str(calibrated),
