@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from tests.fixtures.meshes import write_good_meshes
+from tests.fixtures.threads import one_thread  # noqa: F401 (a fixture for every test)
 
 REPO = Path(__file__).resolve().parents[1]
 # Split seed chosen so that the five fixture shapes cover train, val and test.

@@ -51,16 +51,6 @@ def one_shape(supervision_dir, tmp_path_factory) -> Path:
     return folder
 
 
-@pytest.fixture
-def one_thread():
-    """Run a test on one torch thread: on a shared 2-core machine two threads spin-wait on each
-    other and a few hundred steps take many times longer."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
-
-
 @pytest.mark.usefixtures("one_thread")
 def test_training_loss_falls_tenfold_when_overfitting_one_shape(one_shape, tmp_path):
     model, fit = preset("small")
