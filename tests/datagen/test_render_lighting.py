@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
 
 from datagen.geometry.cameras import Camera, look_at, perspective_K, project
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
@@ -22,6 +21,7 @@ from datagen.render.lights import (
     sample_lights,
 )
 from datagen.render.materials import SurfaceMaterial, own_material, srgb_to_linear
+from tests.fixtures.meshes import split_sphere
 
 SIZE = 64
 SETTINGS = RenderSettings(spp=64, max_depth=2)
@@ -129,13 +129,7 @@ def test_backends_agree_pixel_by_pixel_on_a_convex_shape(case: str) -> None:
 
 def test_both_backends_read_textures_the_right_way_up() -> None:
     """A sphere textured red above its equator and blue below, seen from the side (z up)."""
-    sphere = trimesh.creation.icosphere(subdivisions=4, radius=0.5)
-    texture = np.zeros((64, 64, 3), dtype=np.uint8)
-    texture[:32] = [220, 30, 30]
-    texture[32:] = [30, 30, 220]
-    uv = np.c_[np.arctan2(sphere.vertices[:, 1], sphere.vertices[:, 0]) / (2 * np.pi) + 0.5,
-               sphere.vertices[:, 2] + 0.5]
-    sphere.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.fromarray(texture))
+    sphere = split_sphere(subdivisions=4, size=64, top=(220, 30, 30), bottom=(30, 30, 220))
     material = own_material(sphere)
     assert material is not None and material.kind == "texture"
     images = render_both(RenderMesh.from_trimesh(sphere, material), camera(), [], ambient(1.0))

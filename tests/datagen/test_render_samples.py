@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import trimesh
-from PIL import Image
 
 from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import load_mesh
@@ -22,25 +21,9 @@ from datagen.render.samples import (
     recon_samples,
 )
 from schemas.conventions import unit_sphere
-from tests.fixtures.meshes import capsule_union
+from tests.fixtures.meshes import capsule_union, split_sphere
 
 RANGES = SampleRanges(query_points=6000, surface_points=3000)
-
-
-def split_sphere(path: Path) -> Path:
-    """A sphere textured red above its equator and blue below, written as .glb with a white
-    base colour factor (glTF multiplies the texture by it)."""
-    sphere = trimesh.creation.icosphere(subdivisions=3, radius=0.5)
-    texture = np.zeros((32, 32, 3), dtype=np.uint8)
-    texture[:16] = [255, 0, 0]
-    texture[16:] = [0, 0, 255]
-    uv = np.c_[np.arctan2(sphere.vertices[:, 1], sphere.vertices[:, 0]) / (2 * np.pi) + 0.5,
-               sphere.vertices[:, 2] + 0.5]
-    material = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.fromarray(texture),
-                                                   baseColorFactor=[255, 255, 255, 255])
-    sphere.visual = trimesh.visual.TextureVisuals(uv=uv, material=material)
-    sphere.export(path)
-    return path
 
 
 def samples_of(mesh: trimesh.Trimesh, seed: int = 0, ranges: SampleRanges = RANGES):
@@ -118,7 +101,8 @@ def test_same_generator_same_samples() -> None:
 
 
 def test_surface_colours_come_from_the_texture(tmp_path: Path) -> None:
-    mesh = load_mesh(split_sphere(tmp_path / "split.glb"))
+    split_sphere().export(tmp_path / "split.glb")
+    mesh = load_mesh(tmp_path / "split.glb")
     material = own_material(mesh)
     assert material is not None and material.kind == "texture"
     samples = samples_of(mesh)

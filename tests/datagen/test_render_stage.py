@@ -20,8 +20,7 @@ from datagen.geometry.cameras import Camera, project
 from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.render.cli import add_render_parsers, job_from_args
 from datagen.render.stage import RenderJob, decode_normals
-from tests.datagen.test_render_samples import split_sphere
-from tests.fixtures.meshes import capsule_union, write_bad_meshes
+from tests.fixtures.meshes import capsule_union, split_sphere, write_bad_meshes
 
 FAST = ("--views", "2", "--size", "48", "--query-points", "1500", "--surface-points", "400",
         "--spp", "4", "--quiet")
@@ -67,7 +66,7 @@ def good_meshes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("good")
     trimesh.creation.icosphere(subdivisions=2).export(folder / "sphere.ply")
     capsule_union().export(folder / "capsules.obj")
-    split_sphere(folder / "textured.glb")
+    split_sphere().export(folder / "textured.glb")
     return folder
 
 
