@@ -33,8 +33,9 @@ import ray  # noqa: E402
 import trimesh  # noqa: E402
 
 from datagen.geometry.tetwild import PRESETS  # noqa: E402
-from datagen.jobs.runner import InputItem, Stage, run_stage  # noqa: E402
+from datagen.jobs.runner import run_stage  # noqa: E402
 from datagen.jobs.sources import find_meshes  # noqa: E402
+from datagen.jobs.units import InputItem, Stage  # noqa: E402
 from datagen.supervise.stage import supervise_item, supervision_stage  # noqa: E402
 from schemas.engines import Engine, LocalEngine  # noqa: E402
 from tests.fixtures.meshes import write_good_meshes  # noqa: E402

@@ -24,7 +24,8 @@ import numpy as np
 
 from datagen.characters.writer import write_characters
 from datagen.geometry.meshes import load_mesh
-from datagen.jobs.runner import InputItem, hash_file, write_shard
+from datagen.jobs.runner import hash_file, write_shard
+from datagen.jobs.units import InputItem
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
 from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import LightRanges, sample_lights

@@ -30,7 +30,8 @@ from datagen.geometry.meshes import load_mesh, normalize  # noqa: E402
 from datagen.geometry.operators import check_operators, volume_operators  # noqa: E402
 from datagen.geometry.pairs import pair_labels  # noqa: E402
 from datagen.geometry.tetwild import PRESETS, tetrahedralize  # noqa: E402
-from datagen.jobs.runner import InputItem, hash_file, write_shard  # noqa: E402
+from datagen.jobs.runner import hash_file, write_shard  # noqa: E402
+from datagen.jobs.units import InputItem  # noqa: E402
 from datagen.supervise.stage import supervise_item  # noqa: E402
 
 STEPS = ("load", "normalize", "tetrahedralize", "operators", "pairs", "write")

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from datagen.jobs.runner import InputItem, Rows, Stage, discover_inputs
+from datagen.jobs.runner import discover_inputs
+from datagen.jobs.units import InputItem, Rows, Stage
 
 KIND = "failures"  # a real shard kind with only string columns, so rows are easy to make
 
