@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from pipelines.data.index import index_shards, spread
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
+from pipelines.errors import CommandError
 from pipelines.evaluation.cache import CachedWeights, WeightCache
 from pipelines.evaluation.methods import (
     MAIN,
@@ -42,6 +42,7 @@ from pipelines.evaluation.shapes import (
     read_surface,
 )
 from schemas.conventions import TOUCH_DISTANCE, keyed_rng
+from schemas.engines import Engine, LocalEngine, report_progress
 
 METRICS = ("weight_l1", "chamfer", "hausdorff")
 # The method name of the reference weights in failures and pictures.
@@ -50,7 +51,7 @@ REFERENCE = "reference"
 _surfaces = functools.lru_cache(maxsize=64)(read_surface)
 
 
-class LostShapeError(RuntimeError):
+class LostShapeError(CommandError):
     """A shape whose work the engine lost (a worker that died past its retries)."""
 
 

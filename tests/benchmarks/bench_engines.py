@@ -33,10 +33,11 @@ import ray  # noqa: E402
 import trimesh  # noqa: E402
 
 from datagen.geometry.tetwild import PRESETS  # noqa: E402
-from datagen.jobs.engines import Engine, LocalEngine  # noqa: E402
-from datagen.jobs.runner import InputItem, Stage, run_stage  # noqa: E402
+from datagen.jobs.runner import run_stage  # noqa: E402
 from datagen.jobs.sources import find_meshes  # noqa: E402
+from datagen.jobs.units import InputItem, Stage  # noqa: E402
 from datagen.supervise.stage import supervise_item, supervision_stage  # noqa: E402
+from schemas.engines import Engine, LocalEngine  # noqa: E402
 from tests.fixtures.meshes import write_good_meshes  # noqa: E402
 from tests.workflows.stages import text_inputs, text_stage  # noqa: E402
 from workflows.ray_engine import RayEngine  # noqa: E402
@@ -72,11 +73,11 @@ def bench_meshes(folder: Path, shapes: int) -> Path:
 def run_supervise(engine: Engine, meshes: Path, out: Path, quality: str) -> tuple[float, list]:
     """Wall time of one supervise job and each unit's work in seconds."""
     items, _ = find_meshes(meshes, "supervision")
-    base = supervision_stage(tet=PRESETS[quality], batch_size=1, cache_dir=out / "cache",
+    base = supervision_stage(tet=PRESETS[quality], shard_size=1, cache_dir=out / "cache",
                              threads=1)
     timing = out / "timing"
     timing.mkdir(parents=True)
-    stage = Stage(base.name, base.outputs, base.params, timed_supervise, base.batch_size,
+    stage = Stage(base.name, base.outputs, base.params, timed_supervise, base.shard_size,
                   {**base.runtime, "timing_dir": str(timing)})
     start = time.perf_counter()
     summary = run_stage(stage, items, out, engine=engine, progress=False)

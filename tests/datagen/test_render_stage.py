@@ -17,11 +17,10 @@ from scipy.ndimage import map_coordinates
 
 import schemas
 from datagen.geometry.cameras import Camera, project
-from datagen.jobs.manifest import committed_shards
+from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.render.cli import add_render_parsers, job_from_args
 from datagen.render.stage import RenderJob, decode_normals
-from tests.datagen.test_render_samples import split_sphere
-from tests.fixtures.meshes import capsule_union, write_bad_meshes
+from tests.fixtures.meshes import capsule_union, split_sphere, write_bad_meshes
 
 FAST = ("--views", "2", "--size", "48", "--query-points", "1500", "--surface-points", "400",
         "--spp", "4", "--quiet")
@@ -67,7 +66,7 @@ def good_meshes(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("good")
     trimesh.creation.icosphere(subdivisions=2).export(folder / "sphere.ply")
     capsule_union().export(folder / "capsules.obj")
-    split_sphere(folder / "textured.glb")
+    split_sphere().export(folder / "textured.glb")
     return folder
 
 
@@ -198,9 +197,10 @@ def test_same_seed_same_bytes_and_both_renderers_share_every_draw(
 def test_rerun_skips_committed_units(pyrender_data: Path, good_meshes: Path,
                                      capsys: pytest.CaptureFixture) -> None:
     capsys.readouterr()
+    units = len(read_manifest(pyrender_data)["units"])
     assert datagen("render", "--meshes", good_meshes, "--out", pyrender_data, "--seed", "5",
                    *FAST) == 0
-    assert "0 computed, 1 already committed" in capsys.readouterr().out
+    assert f"0 computed, {units} already committed" in capsys.readouterr().out
 
 
 def test_shards_open_without_project_code(pyrender_data: Path) -> None:

@@ -11,7 +11,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from datagen.jobs.runner import InputItem, Rows, Stage, discover_inputs
+from datagen.jobs.runner import discover_inputs
+from datagen.jobs.units import InputItem, Rows, Stage
 
 KIND = "failures"  # a real shard kind with only string columns, so rows are easy to make
 
@@ -31,7 +32,7 @@ def text_rows(item: InputItem, params: dict[str, Any]) -> Rows:
 
 def text_stage(seconds: float = 0.0, **runtime: Any) -> Stage:
     """One input per unit; `runtime` may hold `crash_source` and `crash_marker`."""
-    return Stage("text", (KIND,), {"word": "hello"}, text_rows, batch_size=1,
+    return Stage("text", (KIND,), {"word": "hello"}, text_rows, shard_size=1,
                  runtime={"seconds": seconds, **runtime})
 
 
