@@ -21,7 +21,7 @@ from datagen.geometry.tetwild import PRESETS, TetParams
 from datagen.jobs.options import JobOptions, add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.render.cli import OPTIONS as RENDER_OPTIONS
-from datagen.render.cli import _render_command, add_render_parsers
+from datagen.render.cli import add_render_parsers, render_command
 from schemas.engines import Engine, add_engine_options, command_engine
 from schemas.options import Option, OptionFlag, add_options, option, option_flags
 from schemas.storage import absolute, local_folder, location
@@ -253,7 +253,7 @@ STAGES: dict[str, StageCommand] = {
     "supervise": StageCommand("supervise", ((SuperviseOptions, None), (JobOptions, None)),
                               _supervise, shard_size=8),
     "render": StageCommand("render", (*RENDER_OPTIONS.items(), (JobOptions, None)),
-                           _render_command, shard_size=4),
+                           render_command, shard_size=4),
 }
 
 

@@ -21,12 +21,8 @@ ALLOWED = {"schemas": set(), "datagen": {"schemas"}, "pipelines": {"schemas", "d
            "workflows": {"schemas", "datagen"}}
 NEVER = {("pipelines.inference", "pipelines.training"), ("pipelines.deform", "pipelines.training"),
          ("pipelines.evaluation", "pipelines.training")}
-# Known exceptions, in files another change is rewriting (remove each line once it is fixed):
-# pipelines/training/recon_cli.py imports pipelines.reconstruction, and
-# pipelines/reconstruction/loop.py imports training.config, control and logging (a cycle, until
-# one generic trainer sits below both networks).
-EXCEPTIONS = {("pipelines/training/recon_cli.py", "pipelines.reconstruction"),
-              ("pipelines/reconstruction/loop.py", "pipelines.training")}
+# Known exceptions (file, imported package), each to be removed once it is fixed: none.
+EXCEPTIONS: set[tuple[str, str]] = set()
 
 Edges = dict[str, dict[str, set[str]]]
 

@@ -5,9 +5,11 @@ surface), so the space between layers 2i and 2i + 1 (0-based) is inside the obje
 at the pixel centres of the shared camera model (`datagen.geometry.cameras`), so a layer's
 depth is the z-depth a rasterizer would give there, for both projections.
 
-Open3D's `RaycastingScene` (Embree inside) lists all hits of a ray in one call: on a 13k-vertex
-body it takes tens of milliseconds for a 128 x 128 view, about 20x faster than trimesh's
-pure-NumPy intersector, and Open3D is already a dependency (no Embree binding to add).
+Open3D's `RaycastingScene` (Embree inside) lists all hits of a ray in one call. Measured by
+`tests/benchmarks/bench_layers.py` on a 13k-vertex anny body at 256 x 256: about 0.1 s per view
+with this module's sorting, as fast as Embree through trimesh (embreex) and about 16x faster
+than trimesh's pure-NumPy intersector; Open3D is already a dependency, embreex would be one
+more.
 """
 
 from __future__ import annotations

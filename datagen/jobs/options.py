@@ -6,12 +6,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 
-from schemas.engines import add_engine_options, command_engine
+from schemas.engines import add_engine_options
 from schemas.options import add_options, option
-
-# `command_engine` is imported from here by datagen/render/cli.py; the engine flags and the
-# engine a command runs on are `schemas.engines`' now.
-__all__ = ["JobOptions", "add_job_options", "command_engine"]
 
 
 @dataclass(frozen=True)

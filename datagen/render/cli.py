@@ -14,8 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.geometry.meshes import MESH_EXTENSIONS
-from datagen.jobs.engines import Engine
-from datagen.jobs.options import add_job_options, command_engine
+from datagen.jobs.options import add_job_options
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
 from datagen.render.backends.base import BACKENDS, RenderSettings
@@ -25,6 +24,7 @@ from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges
 from datagen.render.samples import UNIFORM_REGIONS, SampleRanges
 from datagen.render.stage import OUTPUTS, STAGE, RenderJob, render_stage
+from schemas.engines import Engine, command_engine
 from schemas.options import Option, add_options, option_values
 from schemas.storage import absolute, location
 
@@ -135,7 +135,7 @@ def _print_summary(summary: RunSummary, out: str | Path) -> None:
         print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
 
 
-def _render_command(args: argparse.Namespace, engine: Engine | None = None) -> int:
+def render_command(args: argparse.Namespace, engine: Engine | None = None) -> int:
     job = job_from_args(args)
     items, input_failures = find_meshes(args.meshes, STAGE)
     if not items and not input_failures:
@@ -182,7 +182,7 @@ def _add_render(commands: argparse._SubParsersAction) -> None:
         group = parser.add_argument_group(GROUPS[cls]) if cls in GROUPS else parser
         add_options(group, cls, specs=specs)
     add_job_options(parser, shard_size=4)
-    parser.set_defaults(func=_render_command)
+    parser.set_defaults(func=render_command)
 
 
 def _add_preview(commands: argparse._SubParsersAction) -> None:

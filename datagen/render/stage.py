@@ -22,8 +22,8 @@ from PIL import Image
 from datagen.geometry.cameras import Camera
 from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import is_watertight, load_mesh
-from datagen.jobs.runner import InputItem, Stage
 from datagen.jobs.splits import group_key
+from datagen.jobs.units import InputItem, Stage
 from datagen.render.backends.base import (
     BACKENDS,
     RenderedView,
@@ -96,9 +96,9 @@ def _tuples(value: Any) -> Any:
     return tuple(value) if isinstance(value, list) else value
 
 
-def render_stage(job: RenderJob, batch_size: int = 4) -> Stage:
-    """The runner's stage for `job`: `batch_size` meshes per shard of each kind."""
-    return Stage(STAGE, OUTPUTS, job.to_params(), process_render, batch_size)
+def render_stage(job: RenderJob, shard_size: int = 4) -> Stage:
+    """The runner's stage for `job`: about `shard_size` meshes per shard of each kind."""
+    return Stage(STAGE, OUTPUTS, job.to_params(), process_render, shard_size)
 
 
 def png_bytes(pixels: np.ndarray) -> bytes:

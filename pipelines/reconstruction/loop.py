@@ -49,8 +49,7 @@ from pipelines.reconstruction.layer_loss import layer_loss
 from pipelines.reconstruction.layer_targets import LayerExamples
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel
-from pipelines.training.config import RunOptions
-from pipelines.training.control import (
+from pipelines.trainer.control import (
     Progress,
     TrainSummary,
     close_epoch,
@@ -59,7 +58,8 @@ from pipelines.training.control import (
     set_rng_state,
     stop_on_signals,
 )
-from pipelines.training.logging import MetricsLog
+from pipelines.trainer.metrics_log import MetricsLog
+from pipelines.trainer.run_options import RunOptions
 
 RUN_LOG_FIELDS = ("epoch", "step", "phase")
 TIMING_LOG_FIELDS = ("lr", "views_per_s", "elapsed_s")

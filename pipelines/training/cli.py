@@ -20,15 +20,16 @@ from collections.abc import Sequence
 
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import ModelConfig
-from pipelines.training.command import (
+from pipelines.trainer.command import (
     Trainer,
     run_trainer,
     start_configs,
     trainer_parser,
     with_flags,
 )
-from pipelines.training.config import RunOptions, TrainConfig
-from pipelines.training.control import TrainSummary
+from pipelines.trainer.control import TrainSummary
+from pipelines.trainer.run_options import RunOptions
+from pipelines.training.config import TrainConfig
 from pipelines.training.loop import train
 from pipelines.training.presets import PRESETS
 from schemas.options import option_values
@@ -62,7 +63,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `train` console script; returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == [RECON]:
-        from pipelines.training.recon_cli import recon_main
+        from pipelines.reconstruction.train_cli import recon_main
 
         return recon_main(argv[1:])
     if argv[:1] == [LAPLACIAN]:

@@ -30,9 +30,7 @@ from pipelines.laplacian.checkpoints import check_same_config, load_checkpoint, 
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
-from pipelines.training import distributed
-from pipelines.training.config import RunOptions, TrainConfig, build_optimizer, build_schedule
-from pipelines.training.control import (
+from pipelines.trainer.control import (
     Progress,
     TrainSummary,
     close_epoch,
@@ -41,7 +39,10 @@ from pipelines.training.control import (
     set_rng_state,
     stop_on_signals,
 )
-from pipelines.training.logging import MetricsLog
+from pipelines.trainer.metrics_log import MetricsLog
+from pipelines.trainer.run_options import RunOptions
+from pipelines.training import distributed
+from pipelines.training.config import TrainConfig, build_optimizer, build_schedule
 
 
 def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Optimizer,

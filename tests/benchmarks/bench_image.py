@@ -1,14 +1,15 @@
-"""Seconds per stage of `popout deform-image` on an anny body at 512 x 512: reconstruct,
-Laplacian prediction, BBW, render, inpaint, for learned and marching-cubes weights; then the
-image-space check of both results against the body deformed by its ground-truth weights.
+"""Seconds per stage of `popout deform-image` on an anny body at 512 x 512: reconstruct (the
+surface, the points: decimation and fTetWild, the front depth), then the scene (front sheet,
+hidden surface, inpainting), Laplacian prediction, BBW and render, for learned and
+marching-cubes weights; the re-pose alone (what a drag on the `popout edit` page waits for);
+then the image-space check of both results against the body deformed by its ground-truth
+weights, and the identity round trip (targets = handles) against the input.
 
-With trained models (models/recon.pt and models/laplacian.pt, or --recon/--checkpoint) the
-reconstruction is the reconstructor's. Without them it says so and times stand-ins: the body's
-own mesh plays the marching-cubes surface, "reconstruct" is what a fresh reconstructor costs
-(encoding and the coarse occupancy grid, which finds no surface untrained, then fTetWild's
-points and the texture branch at them), and the Laplacian network is freshly initialised with
-the `small` (CPU) preset's architecture. Stage costs other than reconstruct do not depend on
-training.
+With trained models (models/reconstructor.pt and models/laplacian.pt, or --recon/--checkpoint)
+the reconstruction is the reconstructor's. Without them it says so and times stand-ins: the
+body's own mesh plays the marching-cubes surface, and the Laplacian network is freshly
+initialised with the `small` (CPU) preset's architecture. Stage costs other than reconstruct
+do not depend on training.
 
     .venv/bin/python tests/benchmarks/bench_image.py [--size 512] [--handles 8] [--seed 0]
         [--threads 1] [--out DIR]
@@ -21,7 +22,6 @@ import os
 import sys
 import tempfile
 import time
-from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -37,34 +37,37 @@ os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 from datagen.characters.writer import write_characters  # noqa: E402
 from datagen.geometry import load_mesh  # noqa: E402
 from datagen.geometry.cameras import Camera  # noqa: E402
+from datagen.geometry.raycast import peel  # noqa: E402
 from datagen.render.materials import AlbedoRanges, mesh_material  # noqa: E402
 from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
 from pipelines.image.check import ground_truth_deformation, image_scores  # noqa: E402
-from pipelines.image.deformation import STAGES, deform_image  # noqa: E402
+from pipelines.image.deformation import (  # noqa: E402
+    STAGES,
+    deform_image,
+    pose,
+    prepare_pose,
+    prepare_scene,
+)
 from pipelines.image.image_io import Picture, write_png  # noqa: E402
 from pipelines.image.pixel_handles import (  # noqa: E402
     PixelHandles,
     handle_displacements,
     lift_handles,
 )
-from pipelines.image.raster import rasterize  # noqa: E402
 from pipelines.image.weights import (  # noqa: E402
     WEIGHT_SOURCES,
     learned_solver,
     marching_cubes_solver,
 )
 from pipelines.inference.predict import inference_settings, load_model  # noqa: E402
-from pipelines.reconstruction.checkpoints import save_recon_checkpoint  # noqa: E402
-from pipelines.reconstruction.config import recon_preset  # noqa: E402
-from pipelines.reconstruction.model import ReconModel  # noqa: E402
 from pipelines.reconstruction.reconstruct import (  # noqa: E402
     Reconstruction,
+    front_depth,
     load_reconstructor,
-    reconstruct,
+    reconstruct_surface,
     tet_vertices,
-    texture,
 )
 from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E402
 from pipelines.training.presets import preset  # noqa: E402
@@ -92,27 +95,33 @@ def body_picture(folder: Path, size: int, seed: int
 
 
 def stand_in_reconstruction(mesh: trimesh.Trimesh, colours: np.ndarray, camera: Camera,
-                            picture: Picture, scratch: Path, seed: int
-                            ) -> tuple[Reconstruction, dict[str, float], ReconModel]:
-    """The ground-truth reconstruction, a fresh `cpu` reconstructor, and the seconds of the
-    parts of `reconstruct` that do not depend on training: fTetWild's points of the surface
-    and the texture branch at them (an untrained occupancy field has an arbitrary surface, so
-    the grid and marching cubes are not timed)."""
-    torch.manual_seed(seed)
-    config, _ = recon_preset("cpu")
-    path = scratch / "recon.pt"
-    save_recon_checkpoint(path, {"model_config": config.to_json(),
-                                 "model": ReconModel(config).state_dict()})
-    model = load_reconstructor(path)
+                            picture: Picture) -> tuple[Reconstruction, dict[str, float]]:
+    """The ground-truth reconstruction, and the seconds of the parts of `reconstruct` that do
+    not depend on training: the points (decimation and fTetWild) and the front depth."""
     start = time.perf_counter()
     points = tet_vertices(mesh)
-    seconds = {"fTetWild points": time.perf_counter() - start}
+    seconds = {"points": time.perf_counter() - start}
     start = time.perf_counter()
-    texture(model, picture.image, camera, points)
-    seconds["texture at points"] = time.perf_counter() - start
-    nearest = np.asarray(mesh.kdtree.query(points)[1])
-    recon = ground_truth_reconstruction(mesh, points, colours[nearest], camera, picture)
-    return recon, seconds, model
+    recon = ground_truth_reconstruction(mesh, points, colours[np.asarray(
+        mesh.kdtree.query(points)[1])], camera, picture)
+    seconds["front depth"] = time.perf_counter() - start
+    return recon, seconds
+
+
+def timed_reconstruction(picture: Picture, model: torch.nn.Module
+                         ) -> tuple[Reconstruction, dict[str, float]]:
+    """`reconstruct` stage by stage: the surface, the points, the front depth."""
+    start = time.perf_counter()
+    surface = reconstruct_surface(picture.image, None, model)
+    seconds = {"surface": time.perf_counter() - start}
+    start = time.perf_counter()
+    points = tet_vertices(surface.mesh)
+    seconds["points"] = time.perf_counter() - start
+    start = time.perf_counter()
+    depth = front_depth(surface.mesh, surface.camera, surface.mask)
+    seconds["front depth"] = time.perf_counter() - start
+    return Reconstruction(surface.mesh, points, surface.colours(points), surface.camera,
+                          surface.mask, surface.box, depth, surface.colours), seconds
 
 
 def handle_pixels(mask: np.ndarray, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -125,14 +134,19 @@ def handle_pixels(mask: np.ndarray, count: int, seed: int) -> tuple[np.ndarray, 
     return pixels[:, :2], np.c_[np.round(moved[:, :2]), np.zeros(count)]
 
 
+def picture_mask(mesh: trimesh.Trimesh, camera: Camera) -> np.ndarray:
+    """The pixels the mesh covers from the camera."""
+    return peel(mesh.vertices, mesh.faces, camera, 1).valid[0]
+
+
 def truth_picture(mesh: trimesh.Trimesh, colours: np.ndarray, camera: Camera,
                   handles: PixelHandles, targets: np.ndarray,
                   settings: SolverSettings) -> Picture:
     """The body deformed by its ground-truth weights for the same handle pixels and targets
     (lifted on the body itself) and drawn with the input's camera and colours."""
     vertices = np.asarray(mesh.vertices)
-    fragments = rasterize(vertices, mesh.faces, camera)
-    indices, depths = lift_handles(handles, fragments, camera, vertices)
+    depth = front_depth(mesh, camera, picture_mask(mesh, camera))
+    indices, depths = lift_handles(handles, depth, camera, vertices)
     moved = ground_truth_deformation(mesh, vertices[indices], handle_displacements(
         handles.pixels, targets, depths, camera), settings)
     return render(moved, mesh.faces, colours, camera)
@@ -157,18 +171,13 @@ def main() -> None:
         print(f"anny body: {len(mesh.vertices)} vertices; image {args.size} x {args.size}, "
               f"{int(picture.mask.sum())} object pixels")
         if trained:
-            recon_model = load_reconstructor(args.recon)
-            start = time.perf_counter()
-            recon = reconstruct(picture.image, None, recon_model)
-            parts = {"reconstruct": time.perf_counter() - start}
+            recon, parts = timed_reconstruction(picture, load_reconstructor(args.recon))
             checkpoint = args.checkpoint
         else:
             print("no trained models: the reconstruction is the ground-truth mesh with its "
-                  "fTetWild points; the networks are freshly initialised (reconstructor `cpu`, "
-                  "Laplacian `small`); reconstruct is timed only in its training-independent "
-                  "parts (no occupancy grid, no marching cubes)")
-            recon, parts, recon_model = stand_in_reconstruction(
-                mesh, colours, camera, picture, scratch, args.seed)
+                  "fTetWild points; the Laplacian network is freshly initialised (`small`); "
+                  "reconstruct is timed only in its training-independent parts")
+            recon, parts = stand_in_reconstruction(mesh, colours, camera, picture)
             checkpoint = fresh_laplacian_checkpoint(scratch / "laplacian.pt",
                                                     preset("small")[0], args.seed)
         recon_seconds = sum(parts.values())
@@ -183,16 +192,26 @@ def main() -> None:
                                                 settings),
             "marching_cubes": lambda r: marching_cubes_solver(r, settings),
         }
-        hidden = partial(texture, recon_model, picture.image, recon.camera)
         print(f"{'weights':<16}{'reconstruct':>12}" + "".join(f"{s:>11}" for s in STAGES)
-              + f"{'total':>9}")
+              + f"{'total':>9}{'re-pose':>9}")
         results = {}
         for name in WEIGHT_SOURCES:
-            results[name] = deform_image(picture, recon, handles, targets, solvers[name], hidden)
+            results[name] = deform_image(picture, recon, handles, targets, solvers[name])
             seconds = results[name].seconds
+            posed = prepare_pose(prepare_scene(picture, recon), handles, solvers[name](recon))
+            start = time.perf_counter()
+            pose(posed, targets)
+            repose = time.perf_counter() - start
             print(f"{name:<16}{recon_seconds:>12.2f}"
                   + "".join(f"{seconds[s]:>11.2f}" for s in STAGES)
-                  + f"{recon_seconds + sum(seconds.values()):>9.2f}")
+                  + f"{recon_seconds + sum(seconds.values()):>9.2f}{repose:>9.3f}")
+        identity = pose(posed, np.c_[pixels, np.zeros(len(pixels))])
+        alpha = picture.image[..., 3] > 0
+        error = (identity[..., :3].astype(float) - picture.rgb)[alpha]
+        psnr = 10 * np.log10(255.0 ** 2 / max(float((error ** 2).mean()), 1e-12))
+        both = (identity[..., 3] > 127) & picture.mask
+        iou = both.sum() / ((identity[..., 3] > 127) | picture.mask).sum()
+        print(f"identity round trip: PSNR {psnr:.1f} dB on the object, alpha IoU {iou:.4f}")
         truth = truth_picture(mesh, colours, camera, handles, targets, settings)
         print("image check against the ground-truth deformation (mask IoU, PSNR and SSIM on "
               "the object):")

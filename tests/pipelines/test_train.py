@@ -22,8 +22,9 @@ import torch
 from pipelines.inference.predict import load_model, predict_pairs
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import ModelConfig
+from pipelines.trainer.run_options import RunOptions
 from pipelines.training.cli import build_parser, main, resolve_configs
-from pipelines.training.config import RunOptions, TrainConfig
+from pipelines.training.config import TrainConfig
 from pipelines.training.loop import train
 from pipelines.training.presets import preset
 

@@ -5,12 +5,10 @@ orthographic test views, a fresh reconstructor and Laplacian network, fast tet p
 from __future__ import annotations
 
 import csv
-from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from datagen.geometry import PRESETS
 from pipelines.cli import main as popout
@@ -28,13 +26,7 @@ SETTINGS = BenchmarkSettings(handles=8, seed=0, truth_quality="fast",
                              solver=SolverSettings(workers=1))
 
 
-@pytest.fixture(autouse=True)
-def one_thread() -> Iterator[None]:
-    """One torch thread: two spin-wait on each other on a shared 2-core machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 @pytest.fixture(scope="module")

@@ -17,7 +17,7 @@ from pipelines.reconstruction.config import (
     ReconTrainConfig,
 )
 from pipelines.reconstruction.loop import train_recon
-from pipelines.training.config import RunOptions
+from pipelines.trainer.run_options import RunOptions
 from tests.conftest import run_datagen
 from tests.fixtures.meshes import write_good_meshes
 
@@ -33,12 +33,8 @@ QUIET = RunOptions(progress=False, log_every=1)
 
 
 @pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: two spin-wait on each other on a shared 2-core machine."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+def _one_thread(one_thread: None) -> None:
+    """Every reconstructor test on one torch thread (the shared fixture)."""
 
 
 @pytest.fixture(scope="session")

@@ -16,8 +16,8 @@ from typing import Any
 
 import torch
 
-from pipelines.training.config import RunOptions
-from pipelines.training.control import TrainSummary
+from pipelines.trainer.control import TrainSummary
+from pipelines.trainer.run_options import RunOptions
 from schemas.options import Option, add_options, option_values
 
 

@@ -31,15 +31,15 @@ from pipelines.reconstruction.config import (
     ReconTrainConfig,
 )
 from pipelines.reconstruction.loop import train_recon
-from pipelines.training.command import (
+from pipelines.trainer.command import (
     Trainer,
     run_trainer,
     start_configs,
     trainer_parser,
     with_flags,
 )
-from pipelines.training.config import RunOptions
-from pipelines.training.control import TrainSummary
+from pipelines.trainer.control import TrainSummary
+from pipelines.trainer.run_options import RunOptions
 from schemas.options import OPTION_KEY
 
 # RunOptions' flags that mean something here (the sampling-plan switch is the Laplacian's).
