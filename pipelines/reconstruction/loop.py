@@ -17,7 +17,6 @@ gradient stops at the shape features. The layered model's is `layer_loss.layer_l
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -28,7 +27,6 @@ import torch
 from torch import Tensor, nn
 from torch.nn import functional
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from pipelines.laplacian.checkpoints import check_same_config
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, save_recon_checkpoint
@@ -49,15 +47,8 @@ from pipelines.reconstruction.layer_loss import layer_loss
 from pipelines.reconstruction.layer_targets import LayerExamples
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel
-from pipelines.trainer.control import (
-    Progress,
-    TrainSummary,
-    close_epoch,
-    deterministic,
-    rng_state,
-    set_rng_state,
-    stop_on_signals,
-)
+from pipelines.trainer.control import Progress, TrainSummary, rng_state, set_rng_state
+from pipelines.trainer.fit import Run, fit
 from pipelines.trainer.metrics_log import MetricsLog
 from pipelines.trainer.run_options import RunOptions
 
@@ -185,7 +176,7 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
     recipe = RECIPES[type(model_config)]
     options = options or RunOptions()
     out, device = Path(out), torch.device(options.device)
-    last, best = out / "last.pt", out / "best.pt"
+    last = out / "last.pt"
     if last.exists() and not options.resume:
         raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
                          "choose another --out")
@@ -214,7 +205,6 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
         set_rng_state(checkpoint["rng"])
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
                      columns=(*RUN_LOG_FIELDS, *recipe.terms, *TIMING_LOG_FIELDS))
-    summary = TrainSummary(progress)
     started = time.perf_counter()
 
     def save(path: Path) -> None:
@@ -224,55 +214,26 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
             "schedule": schedule.state_dict(), "progress": asdict(progress),
             "rng": rng_state()})
 
-    def log_train(sums: dict[str, float], count: int, tick: float) -> dict[str, float]:
-        means = {k: v / count for k, v in sums.items()}
-        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": "train",
-                   **means, "lr": optimizer.param_groups[0]["lr"],
-                   "views_per_s": count * config.batch_size / (time.perf_counter() - tick),
-                   "elapsed_s": time.perf_counter() - started})
-        return means
+    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
+        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
+                                            "views_per_s": steps_per_s * config.batch_size}
+        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
+                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
 
-    with stop_on_signals() as flag, deterministic(options.deterministic):
-        while progress.epoch < config.epochs:
-            train_stream.set_epoch(progress.epoch, progress.step_in_epoch)
-            bar = tqdm(total=steps_per_epoch, initial=progress.step_in_epoch,
-                       desc=f"epoch {progress.epoch + 1}/{config.epochs}",
-                       disable=not options.progress, dynamic_ncols=True)
-            sums: dict[str, float] = {}
-            count, tick = 0, time.perf_counter()
-            for batch in _loader(train_stream, options):
-                terms = _step(model, recipe, optimizer, schedule, batch.to(device), config,
-                              progress.global_step)
-                progress.step_in_epoch += 1
-                progress.global_step += 1
-                for key, value in terms.items():
-                    sums[key] = sums.get(key, 0.0) + value
-                count += 1
-                bar.update(1)
-                bar.set_postfix(loss=f"{terms['loss']:.4f}", iou=f"{terms['iou']:.3f}")
-                if progress.global_step % options.log_every == 0:
-                    summary.train = log_train(sums, count, tick)
-                    sums, count, tick = {}, 0, time.perf_counter()
-                if options.checkpoint_every and \
-                        progress.global_step % options.checkpoint_every == 0:
-                    save(last)
-                if flag["stop"] or (options.max_steps is not None
-                                    and progress.global_step >= options.max_steps):
-                    bar.close()
-                    save(last)
-                    summary.stopped_early = True
-                    log.close()
-                    return summary
-            bar.close()
-            if count:
-                summary.train = log_train(sums, count, tick)
-            if val_stream is not None:
-                summary.val = evaluate_recon(model, recipe, _loader(val_stream, options),
-                                             config, device)
-                log.write({"epoch": progress.epoch, "step": progress.global_step,
-                           "phase": "val", **summary.val,
-                           "elapsed_s": time.perf_counter() - started})
-            score = summary.val.get("loss", summary.train.get("loss", math.inf))
-            close_epoch(progress, score, save, last, best)
+    def batches(epoch: int, skip: int) -> DataLoader:
+        train_stream.set_epoch(epoch, skip)
+        return _loader(train_stream, options)
+
+    def step(batch: Any) -> dict[str, float]:
+        return _step(model, recipe, optimizer, schedule, batch.to(device), config,
+                     progress.global_step)
+
+    def validate(epoch: int) -> dict[str, float]:
+        return evaluate_recon(model, recipe, _loader(val_stream, options), config, device)
+
+    run = Run(config.epochs, steps_per_epoch, batches, step,
+              validate if val_stream is not None else None, save, write,
+              shown=("loss", "iou"))
+    summary = fit(run, progress, out, options)
     log.close()
     return summary

@@ -12,7 +12,6 @@ adds make GPU runs reproducible only up to rounding).
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict
 from functools import partial
@@ -22,7 +21,6 @@ from typing import Any
 import torch
 from torch import nn
 from torch.utils.data import DataLoader
-from tqdm import tqdm
 
 from pipelines.data.augment import Augmentation
 from pipelines.data.stream import Batch, SupervisionStream
@@ -30,15 +28,8 @@ from pipelines.laplacian.checkpoints import check_same_config, load_checkpoint, 
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
-from pipelines.trainer.control import (
-    Progress,
-    TrainSummary,
-    close_epoch,
-    deterministic,
-    rng_state,
-    set_rng_state,
-    stop_on_signals,
-)
+from pipelines.trainer.control import Progress, TrainSummary, rng_state, set_rng_state
+from pipelines.trainer.fit import Run, fit
 from pipelines.trainer.metrics_log import MetricsLog
 from pipelines.trainer.run_options import RunOptions
 from pipelines.training import distributed
@@ -58,10 +49,6 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
         "progress": asdict(progress),
         "rng": rng_states,
     })
-
-
-def _mean_terms(sums: dict[str, float], count: float) -> dict[str, float]:
-    return {k: v / max(count, 1e-12) for k, v in sums.items()}
 
 
 def _edge_accuracy(W_pred: torch.Tensor | None, W: torch.Tensor) -> torch.Tensor | None:
@@ -100,7 +87,7 @@ def evaluate(model: LaplacianNet, loader: DataLoader, weights: LossWeights,
                               device=device)
         distributed.sum_over_ranks(packed, world_size)
         sums, shapes = dict(zip(keys, packed[:-1].tolist(), strict=True)), float(packed[-1])
-    return _mean_terms(sums, shapes)
+    return {k: v / max(shapes, 1e-12) for k, v in sums.items()}
 
 
 def _loader(stream: SupervisionStream, options: RunOptions, seed: int) -> DataLoader:
@@ -147,7 +134,7 @@ def train(
     options = options or RunOptions()
     out = Path(out)
     rank, world, device = distributed.start(options.device)
-    last, best = out / "last.pt", out / "best.pt"
+    last = out / "last.pt"
     if last.exists() and not options.resume:
         raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
                          f"choose another --out")
@@ -177,75 +164,37 @@ def train(
     network = distributed.wrap(model, world, device)
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
-    summary = TrainSummary(progress)
     started = time.perf_counter()
 
-    def log_train(sums: dict[str, float], count: int, tick: float) -> dict[str, float]:
-        means = _mean_terms(sums, count)
-        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": "train",
-                   **means, "lr": optimizer.param_groups[0]["lr"],
-                   "shapes_per_s": count * config.batch_size / (time.perf_counter() - tick),
-                   "elapsed_s": time.perf_counter() - started})
-        return means
+    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
+        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
+                                            "shapes_per_s": steps_per_s * config.batch_size}
+        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
+                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
 
     def save(path: Path) -> None:
         states = distributed.gather(rng_state(), world)
         if rank == 0:
             _save_checkpoint(path, model, optimizer, schedule, progress, config, states)
 
-    with stop_on_signals() as flag, deterministic(options.deterministic):
-        while progress.epoch < config.epochs:
-            train_stream.set_epoch(progress.epoch, progress.step_in_epoch)
-            bar = tqdm(total=steps_per_epoch, initial=progress.step_in_epoch,
-                       desc=f"epoch {progress.epoch + 1}/{config.epochs}",
-                       disable=not options.progress or rank != 0, dynamic_ncols=True)
-            sums: dict[str, float] = {}
-            count, tick = 0, time.perf_counter()
-            for batch in _loader(train_stream, options, config.seed):
-                terms = _train_step(network, optimizer, schedule, batch.to(device), weights,
-                                    config.grad_clip)
-                progress.step_in_epoch += 1
-                progress.global_step += 1
-                for key, value in terms.items():
-                    sums[key] = sums.get(key, 0.0) + value
-                count += 1
-                bar.update(1)
-                bar.set_postfix(loss=f"{terms['loss']:.4f}")
-                if progress.global_step % options.log_every == 0:
-                    summary.train = log_train(sums, count, tick)
-                    sums, count, tick = {}, 0, time.perf_counter()
-                if options.checkpoint_every and \
-                        progress.global_step % options.checkpoint_every == 0:
-                    save(last)
-                if _should_stop(flag, options, progress, world):
-                    bar.close()
-                    save(last)
-                    summary.stopped_early = True
-                    log.close()
-                    distributed.leave(world)
-                    return summary
-            bar.close()
-            if count:
-                summary.train = log_train(sums, count, tick)
-            if val_stream is not None:
-                val_stream.set_epoch(progress.epoch)
-                summary.val = evaluate(model, _loader(val_stream, options, config.seed),
-                                       weights, device, world)
-                log.write({"epoch": progress.epoch, "step": progress.global_step,
-                           "phase": "val", **summary.val,
-                           "elapsed_s": time.perf_counter() - started})
-            score = summary.val.get("loss", summary.train.get("loss", math.inf))
-            close_epoch(progress, score, save, last, best)
+    def batches(epoch: int, skip: int) -> DataLoader:
+        train_stream.set_epoch(epoch, skip)
+        return _loader(train_stream, options, config.seed)
+
+    def validate(epoch: int) -> dict[str, float]:
+        val_stream.set_epoch(epoch)
+        return evaluate(model, _loader(val_stream, options, config.seed), weights, device,
+                        world)
+
+    run = Run(config.epochs, steps_per_epoch, batches,
+              lambda batch: _train_step(network, optimizer, schedule, batch.to(device), weights,
+                                        config.grad_clip),
+              validate if val_stream is not None else None, save, write,
+              stop=lambda flag: distributed.any_rank(flag, world))
+    summary = fit(run, progress, out, options, show_progress=rank == 0)
     log.close()
     distributed.leave(world)
     return summary
-
-
-def _should_stop(flag: dict[str, bool], options: RunOptions, progress: Progress,
-                 world: int) -> bool:
-    """Stop requested by a signal on any rank, or the step budget reached."""
-    stop = distributed.any_rank(flag["stop"], world)
-    return stop or (options.max_steps is not None and progress.global_step >= options.max_steps)
 
 
 def _train_step(network: nn.Module, optimizer: torch.optim.Optimizer,
