@@ -13,7 +13,6 @@ Point clouds of different sizes are concatenated; `offsets` marks where each one
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -27,7 +26,8 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
 from pipelines.data.augment import Augmentation, move, subset
-from pipelines.data.index import RowGroup, index_shards, open_shard
+from pipelines.data.index import index_shards
+from pipelines.data.row_groups import RowGroupCache
 from pipelines.data.sample import Sample, full_L_values
 from pipelines.laplacian.pointtransformer import Level
 
@@ -91,25 +91,6 @@ class _RowGroupColumns:
             sample.full_keys = keys[order]
             sample.full_values = (self.list_value("L_vals", row)[order] / L_scale)
         return sample
-
-
-class _RowGroupCache:
-    """The few most recently used row groups of a worker, decoded."""
-
-    def __init__(self, groups: tuple[RowGroup, ...], columns: list[str], capacity: int) -> None:
-        self.groups, self.columns, self.capacity = groups, columns, capacity
-        self.cached: OrderedDict[int, _RowGroupColumns] = OrderedDict()
-
-    def get(self, group: int) -> _RowGroupColumns:
-        if group in self.cached:
-            self.cached.move_to_end(group)
-            return self.cached[group]
-        ref = self.groups[group]
-        table = open_shard(ref.path).read_row_group(ref.index, columns=self.columns)
-        self.cached[group] = _RowGroupColumns(table)
-        if len(self.cached) > self.capacity:
-            self.cached.popitem(last=False)
-        return self.cached[group]
 
 
 @dataclass
@@ -337,10 +318,12 @@ class SupervisionStream(IterableDataset):
         worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
         batches = self.epoch_batches(self.epoch)
         rows_per_group = self.index.n_rows / max(1, len(self.index.groups))
-        cache = _RowGroupCache(self.index.groups, self.columns,
-                               capacity=int(np.ceil(self.shuffle_buffer / rows_per_group)) + 2)
+        cache = RowGroupCache(_RowGroupColumns, self.columns,
+                              capacity=int(np.ceil(self.shuffle_buffer / rows_per_group)) + 2)
+        groups = self.index.groups
         for b in range(self.skip + worker, len(batches), workers):
-            samples = [cache.get(g).sample(r, self.index.scales, self.full_L)
+            samples = [cache.get(groups[g].path, groups[g].index).sample(r, self.index.scales,
+                                                                         self.full_L)
                        for g, r in batches[b]]
             rng = np.random.default_rng([_BATCH, self.seed, self.epoch, self.rank, b])
             yield collate(samples, rng, self.pair_sampling, self.pair_rows, self.planner,

@@ -11,7 +11,6 @@ resumed run sees the same ones.
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -25,7 +24,8 @@ from torch.utils.data import IterableDataset, get_worker_info
 
 import schemas
 from datagen.geometry.cameras import Camera
-from pipelines.data.index import find_shards, open_shard
+from pipelines.data.index import RowGroup, find_shards, open_shard
+from pipelines.data.row_groups import RowGroupCache
 from pipelines.data.stream import buffer_shuffle, stream_order
 from pipelines.reconstruction.crop import (
     CropBox,
@@ -88,19 +88,10 @@ def view_input(row: dict[str, Any], size: int, margin: float, jitter: float = 0.
 
 
 @dataclass(frozen=True)
-class ViewGroup:
-    """The chosen views inside one Parquet row group of a render shard."""
-
-    path: str | Path
-    index: int
-    rows: tuple[int, ...]
-
-
-@dataclass(frozen=True)
 class ReconIndex:
     """The views of one split and where each mesh's samples row lives."""
 
-    groups: tuple[ViewGroup, ...]
+    groups: tuple[RowGroup, ...]
     samples: dict[str, tuple[str | Path, int, int]]
 
     @property
@@ -144,7 +135,7 @@ def index_views(render_dirs: Path | Sequence[Path], split: str, views: str = "or
                          and (views == "all" or r["projection"] == views)
                          and (not need_samples or r["source_sha256"] in samples))
             if rows:
-                groups.append(ViewGroup(path, group, rows))
+                groups.append(RowGroup(path, group, rows))
     return ReconIndex(tuple(groups), samples)
 
 
@@ -206,23 +197,6 @@ class _Rows:
             part = flat[offsets[row] * width:offsets[row + 1] * width]
             values[name] = part.reshape(-1, width) if width > 1 else part
         return values
-
-
-class _LRU:
-    """The few most recently read row groups of a worker, decoded."""
-
-    def __init__(self, capacity: int) -> None:
-        self.capacity, self.items = capacity, OrderedDict()
-
-    def get(self, key: tuple[Path, int], columns: list[str]) -> _Rows:
-        if key in self.items:
-            self.items.move_to_end(key)
-            return self.items[key]
-        path, group = key
-        self.items[key] = _Rows(open_shard(path).read_row_group(group, columns=columns))
-        if len(self.items) > self.capacity:
-            self.items.popitem(last=False)
-        return self.items[key]
 
 
 def _draw(count: int, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -344,18 +318,18 @@ class ReconStream(IterableDataset):
         info = get_worker_info()
         worker, workers = (0, 1) if info is None else (info.id, info.num_workers)
         batches = self.epoch_batches(self.epoch)
-        views, samples = _LRU(4), _LRU(8)
+        views = RowGroupCache(_Rows, self.examples.view_columns, 4)
+        samples = RowGroupCache(_Rows, SAMPLE_COLUMNS, 8)
         groups = self.index.groups
         for b in range(self.skip + worker, len(batches), workers):
             rng = np.random.default_rng([_BATCH, self.seed, self.epoch, b])
             examples, ids = [], []
             for g, r in batches[b]:
-                view = views.get((groups[g].path, groups[g].index),
-                                 self.examples.view_columns)[r]
+                view = views.get(groups[g].path, groups[g].index)[r]
                 mesh = None
                 if self.examples.needs_samples:
                     path, group, row = self.index.samples[view["source_sha256"]]
-                    mesh = samples.get((path, group), SAMPLE_COLUMNS)[row]
+                    mesh = samples.get(path, group)[row]
                 examples.append(self.examples(view, mesh, rng))
                 ids.append(view["sample_id"])
             yield self.examples.batch(ids, {key: torch.from_numpy(np.stack([e[key] for e in
