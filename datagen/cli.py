@@ -18,13 +18,13 @@ from pathlib import Path
 from typing import Any
 
 from datagen.geometry.tetwild import PRESETS, TetParams
+from datagen.jobs.mesh_command import run_mesh_stage
 from datagen.jobs.options import JobOptions, add_job_options
-from datagen.jobs.runner import RunSummary, run_stage
 from datagen.render.cli import OPTIONS as RENDER_OPTIONS
 from datagen.render.cli import add_render_parsers, render_command
 from schemas.engines import Engine, add_engine_options, command_engine
 from schemas.options import Option, OptionFlag, add_options, option, option_flags
-from schemas.storage import absolute, local_folder, location
+from schemas.storage import local_folder, location
 
 Flags = tuple[tuple[type, Mapping[str, Option] | None], ...]
 Run = Callable[[argparse.Namespace, Engine | None], int]
@@ -142,17 +142,8 @@ def _tet_threads(args: argparse.Namespace) -> int:
 
 
 def _supervise(args: argparse.Namespace, engine: Engine | None = None) -> int:
-    from datagen.jobs.sources import find_meshes
     from datagen.supervise.stage import supervision_stage
 
-    items, input_failures = find_meshes(args.meshes, "supervision")
-    if not items and not input_failures:
-        print(f"error: no mesh files (obj, ply, stl, off, glb, gltf) under {args.meshes}",
-              file=sys.stderr)
-        return 2
-    for failure in input_failures:
-        print(f"FAILED {failure['source']} [{failure['step']}] {failure['message']}",
-              file=sys.stderr)
     stage = supervision_stage(
         k=args.k,
         tet=_tet_params(args),
@@ -164,22 +155,7 @@ def _supervise(args: argparse.Namespace, engine: Engine | None = None) -> int:
         timeout=args.timeout,
         threads=_tet_threads(args),
     )
-    with command_engine(args, engine) as runner:
-        summary = run_stage(stage, items, args.out, engine=runner, progress=not args.quiet,
-                            input_failures=input_failures, retry_failed=args.retry_failed,
-                            inputs_root=absolute(args.meshes))
-    _print_summary(summary, args.out, "supervision")
-    return 0 if summary.ok else 1
-
-
-def _print_summary(summary: RunSummary, out: str | Path, kind: str) -> None:
-    from datagen.jobs.report import dataset_summary
-
-    print(f"\n{summary.units} units: {summary.computed} computed, {summary.skipped} already "
-          f"committed, in {summary.seconds:.1f} s")
-    print(dataset_summary(out, kind))
-    if summary.failures:
-        print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
+    return run_mesh_stage(stage, args, engine)
 
 
 def _inspect(args: argparse.Namespace) -> int:

@@ -28,6 +28,11 @@ def _size(nbytes: float) -> str:
 def dataset_summary(out: str | Path, kind: str, details: bool = False) -> str:
     """A one-screen text summary of a folder or URI: shards, rows per split, label statistics,
     failures."""
+    return "\n".join([*shard_lines(out, kind), *failure_lines(out, details)])
+
+
+def shard_lines(out: str | Path, kind: str) -> list[str]:
+    """The committed shards of one kind (and, for supervision, its statistics)."""
     store = Storage(out)
     names = committed_names(store, kind)
     if not names:
@@ -38,13 +43,18 @@ def dataset_summary(out: str | Path, kind: str, details: bool = False) -> str:
         lines += _supervision_lines([
             schemas.read_shard(store.path(kind, name), kind, list(STAT_COLUMNS), store.fs)
             for name in names])
-    failures = read_failures(store)
-    lines.append(f"failures: {failures.num_rows}")
+    return lines
+
+
+def failure_lines(out: str | Path, details: bool = False) -> list[str]:
+    """The failures table's count and its first rows (all of them with `details`)."""
+    failures = read_failures(Storage(out))
+    lines = [f"failures: {failures.num_rows}"]
     shown = failures.to_pylist() if details else failures.to_pylist()[:5]
     lines += [f"  {f['source']} [{f['step']}] {f['error_class']}: {f['message']}" for f in shown]
     if failures.num_rows > len(shown):
         lines.append(f"  ... {failures.num_rows - len(shown)} more in {out}/failures.parquet")
-    return "\n".join(lines)
+    return lines
 
 
 def _supervision_lines(tables: list[pa.Table]) -> list[str]:

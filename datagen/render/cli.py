@@ -9,24 +9,21 @@ field metadata, because the range dataclasses belong to the modules that draw fr
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 from typing import Any
 
-from datagen.geometry.meshes import MESH_EXTENSIONS
+from datagen.jobs.mesh_command import run_mesh_stage
 from datagen.jobs.options import add_job_options
-from datagen.jobs.runner import RunSummary, run_stage
-from datagen.jobs.sources import find_meshes
 from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.layers import LayerSettings
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges
 from datagen.render.samples import UNIFORM_REGIONS, SampleRanges
-from datagen.render.stage import OUTPUTS, STAGE, RenderJob, render_stage
-from schemas.engines import Engine, command_engine
+from datagen.render.stage import RenderJob, render_stage
+from schemas.engines import Engine
 from schemas.options import Option, add_options, option_values
-from schemas.storage import absolute, location
+from schemas.storage import location
 
 # The flags of `datagen render` by dataclass and field, in the order `--help` lists them. The
 # up axis is one flag for cameras and lights (CameraRanges.up); the split options come from
@@ -123,35 +120,9 @@ def job_from_args(args: argparse.Namespace) -> RenderJob:
     )
 
 
-def _print_summary(summary: RunSummary, out: str | Path) -> None:
-    from datagen.jobs.report import dataset_summary
-
-    print(f"\n{summary.units} units: {summary.computed} computed, {summary.skipped} already "
-          f"committed, in {summary.seconds:.1f} s; rows: {summary.rows}")
-    for kind in OUTPUTS:
-        if summary.rows.get(kind):
-            print(dataset_summary(out, kind).split("\nfailures:")[0])
-    if summary.failures:
-        print(f"{len(summary.failures)} input(s) failed: see {out}/failures.parquet")
-
-
 def render_command(args: argparse.Namespace, engine: Engine | None = None) -> int:
-    job = job_from_args(args)
-    items, input_failures = find_meshes(args.meshes, STAGE)
-    if not items and not input_failures:
-        print(f"error: no mesh files ({', '.join(MESH_EXTENSIONS)}) under {args.meshes}",
-              file=sys.stderr)
-        return 2
-    for failure in input_failures:
-        print(f"FAILED {failure['source']} [{failure['step']}] {failure['message']}",
-              file=sys.stderr)
-    with command_engine(args, engine) as runner:
-        summary = run_stage(render_stage(job, args.shard_size), items, args.out,
-                            engine=runner, progress=not args.quiet,
-                            input_failures=input_failures, retry_failed=args.retry_failed,
-                            inputs_root=absolute(args.meshes))
-    _print_summary(summary, args.out)
-    return 0 if summary.ok else 1
+    """`datagen render`: the stage over `--meshes`; returns the exit status."""
+    return run_mesh_stage(render_stage(job_from_args(args), args.shard_size), args, engine)
 
 
 def _preview_command(args: argparse.Namespace) -> int:
