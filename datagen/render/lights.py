@@ -93,10 +93,6 @@ class Environment:
         """Irradiance (n, 3) on surfaces with unit world normals (n, 3); exact for order 2."""
         return sh_basis(normals) @ (SH_BAND_WEIGHTS[:, None] * self.sh)
 
-    @property
-    def mean_radiance(self) -> np.ndarray:
-        return self.sh[0] * SH_CONSTANTS[0]
-
 
 @dataclass(frozen=True)
 class LightRanges:

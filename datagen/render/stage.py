@@ -115,11 +115,6 @@ def encode_normals(normals: np.ndarray) -> np.ndarray:
     return np.round(scaled, out=scaled).astype(np.uint8)
 
 
-def decode_normals(pixels: np.ndarray) -> np.ndarray:
-    """Inverse of `encode_normals` up to 8-bit rounding."""
-    return pixels.astype(np.float32) / 127.5 - 1.0
-
-
 def side_by_side(layers: np.ndarray) -> np.ndarray:
     """(K, s, s[, 3]) layers as one (s, K * s[, 3]) image, layer k in columns k*s .. (k+1)*s."""
     return np.concatenate(list(layers), axis=1)

@@ -62,14 +62,3 @@ def ground_truth_weights(mesh: trimesh.Trimesh, handle_points: np.ndarray, queri
     weights = tets.weights(np.arange(len(handle_points)), settings.tol, settings.max_iter,
                            settings.workers)
     return weights[len(handle_points):]
-
-
-def ground_truth_deformation(mesh: trimesh.Trimesh, handle_points: np.ndarray,
-                             displacements: np.ndarray, settings: SolverSettings,
-                             cache_dir: Path | None = None) -> np.ndarray:
-    """Vertices [n, 3] of the ground-truth mesh deformed by its ground-truth weights
-    (`ground_truth_weights` at its vertices) for handles at `handle_points` [h, 3] moved by
-    `displacements` [h, 3]."""
-    vertices = np.asarray(mesh.vertices, dtype=np.float64)
-    weights = ground_truth_weights(mesh, handle_points, vertices, settings, cache_dir)
-    return vertices + weights @ displacements

@@ -264,9 +264,3 @@ RECON_PRESETS: dict[str, tuple[ReconModelConfig, ReconTrainConfig]] = {
                                query_points=1024, surface_points=512)),
 }
 
-
-def recon_preset(name: str) -> tuple[ReconModelConfig, ReconTrainConfig]:
-    """The (model, training) configs of a named preset."""
-    if name not in RECON_PRESETS:
-        raise ValueError(f"unknown config {name!r}; choose one of {sorted(RECON_PRESETS)}")
-    return RECON_PRESETS[name]

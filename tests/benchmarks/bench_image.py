@@ -42,7 +42,7 @@ from datagen.render.materials import AlbedoRanges, mesh_material  # noqa: E402
 from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
-from pipelines.image.check import ground_truth_deformation, image_scores  # noqa: E402
+from pipelines.image.check import image_scores  # noqa: E402
 from pipelines.image.deformation import (  # noqa: E402
     STAGES,
     deform_image,
@@ -73,6 +73,7 @@ from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E
 from pipelines.training.presets import preset  # noqa: E402
 from tests.fixtures.scenes import (  # noqa: E402
     fresh_laplacian_checkpoint,
+    ground_truth_deformation,
     ground_truth_reconstruction,
     render,
     side_camera,

@@ -79,8 +79,9 @@ def test_sampled_environments_are_never_negative() -> None:
         kinds.add(environment.kind)
         assert environment.radiance(fibonacci_sphere(5000)).min() >= -1e-9
         low, high = ranges.ambient
-        assert (environment.mean_radiance <= high + 1e-9).all()
-        assert environment.mean_radiance.max() >= low - 1e-9
+        # The mean over the sphere is the constant term alone.
+        mean = environment.radiance(fibonacci_sphere(20000)).mean(axis=0)
+        assert (mean <= high + 1e-3).all() and mean.max() >= low - 1e-3
         if environment.kind == "ambient":
             assert not environment.sh[1:].any()
     assert kinds == {"ambient", "sh"}

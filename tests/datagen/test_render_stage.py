@@ -19,7 +19,7 @@ import schemas
 from datagen.geometry.cameras import Camera, project
 from datagen.jobs.manifest import committed_shards, read_manifest
 from datagen.render.cli import add_render_parsers, job_from_args
-from datagen.render.stage import RenderJob, decode_normals
+from datagen.render.stage import RenderJob
 from tests.fixtures.meshes import capsule_union, split_sphere, write_bad_meshes
 
 FAST = ("--views", "2", "--size", "48", "--query-points", "1500", "--surface-points", "400",
@@ -146,7 +146,7 @@ def test_stored_views_decode_and_agree_with_their_cameras(pyrender_data: Path,
         inside = map_coordinates(mask.astype(float), [uv[:, 1], uv[:, 0]], order=1) > 0
         assert inside.mean() >= 0.99
         assert (depth[mask > 0].min() >= z.min() - 1e-3) and depth.max() <= z.max() + 1e-3
-        decoded = decode_normals(normals[mask == 255])
+        decoded = normals[mask == 255].astype(np.float32) / 127.5 - 1.0  # render.json's code
         np.testing.assert_allclose(np.linalg.norm(decoded, axis=1), 1.0, atol=0.02)
         assert row["renderer"] == "pyrender" and row["renderer_detail"].startswith("pyrender")
     materials = {r["source"]: r["material"] for r in views}

@@ -6,7 +6,13 @@ from __future__ import annotations
 import pytest
 import torch
 
-from pipelines.reconstruction.config import ReconModelConfig, recon_preset
+from pipelines.reconstruction.config import (
+    LAYERED_PRESETS,
+    RECON_PRESETS,
+    LayeredModelConfig,
+    ReconModelConfig,
+)
+from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel, sample_features
 from tests.pipelines.reconstruction.conftest import TINY_MODEL
 
@@ -50,13 +56,17 @@ def test_texture_loss_never_reaches_the_shape_network() -> None:
                for p in model.texture_filter.parameters())
 
 
-def test_presets_build_and_bad_configs_are_refused() -> None:
-    for name in ("cpu", "paper"):
-        model, _ = recon_preset(name)
-        assert sum(p.numel() for p in ReconModel(model).parameters()) > 0
+def test_presets_have_the_parameter_counts_the_readme_quotes_and_bad_configs_are_refused(
+        ) -> None:
+    counts = {name: sum(p.numel() for p in ReconModel(RECON_PRESETS[name][0]).parameters())
+              for name in ("cpu", "paper")}
+    # README: "0.37 M parameters" (cpu), "21 M parameters" (paper), "0.50 M" (layers).
+    assert counts == {"cpu": 373_320, "paper": 21_412_232}
+    layered = LayeredModel(LAYERED_PRESETS["cpu"][0])
+    assert sum(p.numel() for p in layered.parameters()) == 495_636
     with pytest.raises(ValueError, match="multiple of 4"):
         ReconModelConfig(image_size=66)
     with pytest.raises(ValueError, match="depth"):
         ReconModelConfig(image_size=16, depth=4)
-    with pytest.raises(ValueError, match="unknown config"):
-        recon_preset("huge")
+    with pytest.raises(ValueError, match="even number"):
+        LayeredModelConfig(layers=3)
