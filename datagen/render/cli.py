@@ -15,7 +15,7 @@ from typing import Any
 from datagen.jobs.mesh_command import run_mesh_stage
 from datagen.jobs.options import add_job_options
 from datagen.render.backends.base import BACKENDS, RenderSettings
-from datagen.render.cameras import PROJECTION_CHOICES, UP_AXES, CameraRanges
+from datagen.render.camera_sampling import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.layers import LayerSettings
 from datagen.render.lights import ENVIRONMENT_CHOICES, LIGHT_KINDS, LightRanges
 from datagen.render.materials import AlbedoRanges

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datagen.geometry.cameras import Camera, project
-from datagen.render.cameras import UP_AXES, orbit_direction
+from datagen.render.camera_sampling import UP_AXES, orbit_direction
 
 LIGHT_KINDS = ("directional", "point", "area")
 ENVIRONMENT_CHOICES = ("ambient", "sh", "mixed")

@@ -31,7 +31,7 @@ from datagen.render.backends.base import (
     RenderSettings,
     make_backend,
 )
-from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from datagen.render.layers import LayerSettings, ViewLayers, view_layers
 from datagen.render.lights import Environment, Light, LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, SurfaceMaterial, mesh_material

@@ -27,7 +27,7 @@ from datagen.geometry.meshes import load_mesh
 from datagen.jobs.runner import hash_file, write_shard
 from datagen.jobs.units import InputItem
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
-from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from datagen.render.lights import LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, mesh_material
 from datagen.render.stage import RenderJob, process_render, render_stage

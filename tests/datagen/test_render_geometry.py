@@ -19,7 +19,7 @@ from datagen.geometry.cameras import (
     view_directions,
 )
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend, smooth_normals
-from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from datagen.render.lights import SH_CONSTANTS, Environment, LightRanges, sample_lights
 from datagen.render.materials import SurfaceMaterial
 from schemas.conventions import unit_sphere

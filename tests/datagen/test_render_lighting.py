@@ -9,7 +9,7 @@ import trimesh
 
 from datagen.geometry.cameras import Camera, look_at, perspective_K, project
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
-from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from datagen.render.lights import (
     SH_CONSTANTS,
     Environment,

@@ -10,7 +10,7 @@ import trimesh
 from scipy.ndimage import map_coordinates
 
 from datagen.geometry.cameras import project
-from datagen.render.cameras import CameraRanges, sample_cameras
+from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from pipelines.reconstruction.crop import (
     CropBox,
     crop_box,
