@@ -75,6 +75,11 @@ def _deform_image(args: argparse.Namespace) -> int:
     write_png(args.out, result.frames[-1])
     if args.gif is not None:
         write_gif(args.gif, result.frames)
+    if args.figure is not None:
+        from pipelines.image.figures import run_figure
+
+        run_figure(picture.image, result.frames[-1], handles.pixels, targets, recon.mesh,
+                   recon.camera, args.figure)
     timing = ", ".join(f"{stage} {result.seconds[stage]:.1f} s" for stage in STAGES)
     print(f"deformed {args.image} with {len(result.handles)} handles ({args.weights_from} "
           f"weights) -> {args.out}" + (f" and {args.gif}" if args.gif else "")
@@ -106,6 +111,9 @@ def add_deform_image(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", type=Path, required=True, help="deformed image (PNG)")
     parser.add_argument("--gif", type=Path, default=None,
                         help="also write the motion from rest to target as a GIF")
+    parser.add_argument("--figure", type=Path, default=None,
+                        help="also write a picture: input with handles, deformed, and the "
+                        "reconstruction from the side (PNG)")
     parser.add_argument("--frames", type=int, default=None,
                         help=f"frames of the motion (default {DEFAULT_FRAMES} with --gif, "
                         "else 1: only the target)")

@@ -88,7 +88,8 @@ def _recon_eval(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_reconstruct(commands: argparse._SubParsersAction) -> None:
+def add_reconstruct(commands: argparse._SubParsersAction) -> None:
+    """Register `popout reconstruct`."""
     parser = commands.add_parser(
         "reconstruct", help="reconstruct the object of an image as a coloured point cloud",
         description="Crop the image to its object (the alpha channel, or --mask), predict its "
@@ -107,7 +108,8 @@ def _add_reconstruct(commands: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_reconstruct)
 
 
-def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
+def add_recon_eval(commands: argparse._SubParsersAction) -> None:
+    """Register `popout recon-eval`."""
     parser = commands.add_parser(
         "recon-eval", help="reconstruction quality on held-out renders",
         description="Reconstruct every view of a split of `datagen render` shards from its "
@@ -131,8 +133,3 @@ def _add_recon_eval(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_recon_eval)
 
-
-def add_reconstruction_parsers(commands: argparse._SubParsersAction) -> None:
-    """Register `popout reconstruct` and `popout recon-eval`."""
-    _add_reconstruct(commands)
-    _add_recon_eval(commands)

@@ -46,10 +46,24 @@ def method_name(model: Reconstructor) -> str:
     return "layers" if isinstance(model, LayeredModel) else "pifu"
 
 PER_VIEW_COLUMNS = ("method", "sample_id", "mesh_id", "view", "chamfer", "p2s", "iou",
-                    "depth_extent", "radius", "error")
+                    "depth_extent", "chamfer_depth_aligned", "radius", "error")
 # Scored per view besides METRICS: the reconstruction's extent along the view's axis over the
-# truth's, less 1 (0: the right depth; a silhouette extruded through the cube scores high).
-VIEW_METRICS = (*METRICS, "depth_extent")
+# truth's, less 1 (0: the right depth; a silhouette extruded through the cube scores high);
+# and the Chamfer distance after moving the reconstruction along the view's axis so that its
+# mean depth is the truth's (an oracle of the one thing a single orthographic image cannot
+# tell: how far the object's centre lies behind its visible surface).
+VIEW_METRICS = (*METRICS, "depth_extent", "chamfer_depth_aligned")
+
+
+def depth_aligned(predicted: trimesh.Trimesh, truth: trimesh.Trimesh,
+                  camera: Camera) -> trimesh.Trimesh:
+    """The reconstruction moved along the camera axis so that its area-weighted mean depth is
+    the truth's."""
+    axis = camera.rotation[2]
+    shift = (truth.triangles_center.T @ truth.area_faces / truth.area
+             - predicted.triangles_center.T @ predicted.area_faces / predicted.area) @ axis
+    return trimesh.Trimesh(np.asarray(predicted.vertices) + shift * axis, predicted.faces,
+                           process=False)
 
 
 def depth_extent(predicted: trimesh.Trimesh, truth: trimesh.Trimesh, camera: Camera) -> float:
@@ -81,6 +95,16 @@ def to_view_frame(points: np.ndarray, view: dict[str, Any], framing: Camera, box
     ndc = to_ndc(points, crop_camera(framing, box, size), framing.distance)
     camera = camera_from_row(view)
     return from_ndc(ndc, crop_camera(camera, box, size), camera.distance)
+
+
+def to_framing_frame(points: np.ndarray, view: dict[str, Any], framing: Camera, box: CropBox,
+                     size: int) -> np.ndarray:
+    """The inverse of `to_view_frame`: points (n, 3) of the render's frame in the framing
+    camera's."""
+    camera = camera_from_row(view)
+    ndc = to_ndc(np.asarray(points, dtype=np.float64), crop_camera(camera, box, size),
+                 camera.distance)
+    return from_ndc(ndc, crop_camera(framing, box, size), framing.distance)
 
 
 def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, box: CropBox,
@@ -122,12 +146,22 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
             rows.append({**row, **dict.fromkeys(VIEW_METRICS, float("nan")), "error": str(exc)})
             continue
         if len(examples) < keep:
-            examples.append(Example(image, surface.mesh, surface.camera))
+            truth = trimesh.Trimesh(to_framing_frame(meshes[source].vertices, view,
+                                                     surface.camera, surface.box,
+                                                     model.config.image_size),
+                                    meshes[source].faces, process=False)
+            examples.append(Example(image, surface.mesh, surface.camera, truth))
         placed = in_view_frame(surface.mesh, view, surface.camera, surface.box,
                                model.config.image_size)
         scores = reconstruction_metrics(
             placed, meshes[source], np.asarray(samples["query_points"]).reshape(-1, 3),
             np.asarray(samples["occupancy"]), np.random.default_rng([seed, position]))
-        scores["depth_extent"] = depth_extent(placed, meshes[source], camera_from_row(view))
+        camera = camera_from_row(view)
+        scores["depth_extent"] = depth_extent(placed, meshes[source], camera)
+        aligned = reconstruction_metrics(
+            depth_aligned(placed, meshes[source], camera), meshes[source],
+            np.asarray(samples["query_points"]).reshape(-1, 3)[:1],
+            np.asarray(samples["occupancy"])[:1], np.random.default_rng([seed, position]))
+        scores["chamfer_depth_aligned"] = aligned["chamfer"]
         rows.append({**row, **scores})
     return rows, examples
