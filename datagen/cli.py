@@ -27,12 +27,25 @@ def _characters(args: argparse.Namespace, engine: Engine | None = None) -> int:
     return 0
 
 
-def _creatures(args: argparse.Namespace) -> int:
-    from datagen.creatures.assemble import write_creatures
+def _creatures(args: argparse.Namespace, engine: Engine | None = None) -> int:
+    from datagen.creatures.writer import write_creatures
 
-    metadata = write_creatures(args.out, args.count, args.seed, progress=not args.quiet)
-    print(f"wrote {args.count} creatures to {args.out} (metadata: {metadata})")
-    return 0
+    with command_engine(args, engine) as runner:
+        summary = write_creatures(args.out, args.family, args.per_family, args.poses,
+                                  args.seed, progress=not args.quiet, engine=runner)
+    for failure in summary.failures:
+        print(f"FAILED {failure['source']} [{failure['step']}] {failure['error_class']}: "
+              f"{failure['message']}", file=sys.stderr)
+    print(f"wrote {summary.meshes} meshes of {summary.instances} instances to {args.out} "
+          f"(metadata: {summary.metadata})")
+    if args.sheet is not None:
+        from datagen.creatures.sheet import contact_sheet
+
+        count = contact_sheet(args.out, args.sheet)
+        print(f"contact sheet of {count} instances: {args.sheet}")
+    if summary.failures:
+        print(f"{len(summary.failures)} instance(s) failed: see {args.out}/failures.parquet")
+    return 1 if summary.failures else 0
 
 
 def _tet_params(args: argparse.Namespace) -> TetParams:
@@ -158,16 +171,31 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
 
 
 def _add_creatures(commands: argparse._SubParsersAction) -> None:
+    from datagen.creatures.registry import FAMILIES
+
     parser = commands.add_parser(
         "creatures",
-        help="random non-human creatures: capsule limbs and a sphere head on a capsule torso",
-        description="Write N watertight creatures (manifold3d unions of capsules and spheres), "
-        "half of them with two limbs side by side a small gap apart, and metadata.parquet: a "
-        "zero-shot test set for a network trained on human bodies.",
+        help="shape families of watertight non-human characters, several poses each",
+        description="Write --per-family instances of each --family (manifold3d unions of "
+        "capsules, ellipsoids, boxes and flat plates, meshed once in the rest pose), each in "
+        "--poses poses made by skinning those vertices, so vertex i corresponds across the "
+        "poses of an instance; and metadata.parquet with every drawn parameter. Families: "
+        + "; ".join(f"{f.name} ({f.summary})" for f in FAMILIES.values())
+        + ". Reruns skip finished instances.",
     )
-    parser.add_argument("--out", type=Path, required=True, help="folder for the meshes")
-    parser.add_argument("--count", type=int, default=16, help="creatures to write")
+    parser.add_argument("--out", type=location, required=True,
+                        help="folder (or pyarrow.fs URI) for the meshes")
+    parser.add_argument("--family", nargs="+", choices=list(FAMILIES), default=list(FAMILIES),
+                        metavar="NAME", help="families to make (default: all)")
+    parser.add_argument("--per-family", type=int, default=8,
+                        help="instances per family (default: %(default)s)")
+    parser.add_argument("--poses", type=int, default=4,
+                        help="poses per instance, pose-00 the rest pose (default: %(default)s)")
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    parser.add_argument("--sheet", type=Path, default=None,
+                        help="also draw a contact sheet PNG of pose-01 of up to four "
+                        "instances per family")
+    add_engine_options(parser)
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_creatures)
 

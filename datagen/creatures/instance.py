@@ -1,0 +1,89 @@
+"""One instance of a family: its drawn parameters, its rest mesh, and its poses.
+
+Randomness
+    Instance i of family f draws its parameters from
+    ``schemas.conventions.keyed_rng(seed, f, "instance-iiii")`` and pose p from
+    ``keyed_rng(seed, f, "instance-iiii", "pose-pp")``: an instance depends only on (seed, f,
+    i), never on which other families or how many instances a run makes.
+Pose checks
+    Every pose is checked (`datagen.creatures.checks`); a pose whose buried share exceeds
+    MAX_BURIED is redrawn with its free ranges halved, up to RETRIES times, and the last draw is
+    kept (its share is recorded).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from datagen.creatures.checks import SolidReport, check_solid
+from datagen.creatures.params import draw_params
+from datagen.creatures.posing import PoseDraw, contact_gaps, draw_pose, posed
+from datagen.creatures.registry import Family
+from datagen.creatures.rest import RestMesh, rest_mesh
+from schemas.conventions import keyed_rng
+
+MAX_BURIED = 0.02
+RETRIES = 3
+
+
+@dataclass(frozen=True, eq=False)
+class PosedMesh:
+    """One pose of an instance: vertices (the rest mesh's faces), draw, checks and gaps."""
+
+    vertices: np.ndarray
+    draw: PoseDraw
+    report: SolidReport
+    gaps: dict[str, float]
+
+
+@dataclass(frozen=True, eq=False)
+class Instance:
+    """An instance's parameters, rest mesh and poses (pose 0 is the rest pose)."""
+
+    family: str
+    index: int
+    params: Any
+    rest: RestMesh
+    poses: list[PosedMesh]
+
+    @property
+    def subject(self) -> str:
+        """The instance's id, unique across families: ``<family>-<index>``."""
+        return f"{self.family}-{self.index:04d}"
+
+
+def instance_key(index: int) -> str:
+    """The seeding key of instance `index`."""
+    return f"instance-{index:04d}"
+
+
+def make_instance(family: Family, index: int, poses: int, seed: int) -> Instance:
+    """Draw, mesh and pose instance `index` of `family`; ValueError when it is not one solid."""
+    params = draw_params(family.params, keyed_rng(seed, family.name, instance_key(index)))
+    body = family.build(params)
+    rest = rest_mesh(body, family.edge, family.blend)
+    result = []
+    for p in range(poses):
+        rng = keyed_rng(seed, family.name, instance_key(index), f"pose-{p:02d}")
+        scale = 1.0
+        for _ in range(RETRIES + 1):
+            draw = draw_pose(body, rest, rng, p, family.contact_share, scale)
+            vertices = posed(body, rest, draw.angles)
+            report = check_solid(vertices, rest.faces)
+            if report.buried_fraction <= MAX_BURIED:
+                break
+            scale /= 2
+        if not report.ok:
+            raise ValueError(f"pose {p} is not one closed solid (watertight {report.watertight}, "
+                             f"{report.bodies} bodies, volume {report.volume:.3g})")
+        result.append(PosedMesh(vertices, draw, report, contact_gaps(body, rest, vertices)))
+    return Instance(family.name, index, params, rest, result)
+
+
+def params_record(instance: Instance) -> dict[str, Any]:
+    """The drawn parameters of an instance, as the metadata records them."""
+    return dataclasses.asdict(instance.params)
