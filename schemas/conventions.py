@@ -3,7 +3,8 @@
 - the normalized frame: a shape's bounding-box centre at the origin, its farthest point at 1;
 - label scales: which per-row column each label is divided by (the schema metadata says so);
 - how L is stored: the upper triangle (diagonal included) in COO form;
-- split names and the deterministic split of a group; when body parts touch;
+- split names, the deterministic split of a group, the held-out shape families; when body
+  parts touch;
 - generators seeded by the job seed and a content key, never by order or worker.
 """
 
@@ -18,6 +19,11 @@ import scipy.sparse as sp
 from schemas.io import SchemaError
 
 SPLITS = ("train", "val", "test")
+# Shape families (`datagen creatures`) held out of training as a whole: every instance is test.
+# Each shares its ingredients with a seen family (cartoons: bipeds; multipeds: quadrupeds;
+# tentacled: serpents) or is the earlier zero-shot set (capsules); robots (hard edges) and
+# winged (flat parts) stay seen, so no kind of part is never trained on.
+UNSEEN_FAMILIES = ("capsules", "cartoons", "multipeds", "tentacled")
 # Body parts closer than this (metres, the characters' units) touch: `datagen characters`
 # records the gaps, the benchmark breaks its scores down by them.
 TOUCH_DISTANCE = 0.01
@@ -99,6 +105,16 @@ def assign_split(group: str, seed: int, fractions: tuple[float, float, float]) -
     u = int.from_bytes(digest[:8], "big") / 2**64
     edges = np.cumsum(fractions) / sum(fractions)
     return SPLITS[int(np.searchsorted(edges, u, side="right"))]
+
+
+def assign_family_split(family: str, subject: str, seed: int,
+                        fractions: tuple[float, float, float]) -> str:
+    """The split of an instance of a shape family: test for every instance of an
+    UNSEEN_FAMILIES family (the held-out families), else `assign_split` of the subject, so a
+    seen family's test instances are its held-out instances."""
+    if family in UNSEEN_FAMILIES:
+        return "test"
+    return assign_split(subject, seed, fractions)
 
 
 def keyed_rng(seed: int, *keys: str) -> np.random.Generator:

@@ -40,9 +40,11 @@ def command_engine(args: argparse.Namespace, engine: Engine | None = None) -> It
 def add_job_options(parser: argparse.ArgumentParser, shard_size: int) -> None:
     """Add --split-by, --split-fractions, --shard-size, the engine options, --retry-failed,
     --quiet."""
-    parser.add_argument("--split-by", choices=("auto", "subject", "stem", "source"),
-                        default="auto", help="group key kept within one split; auto = subject "
-                        "when a characters metadata table is present, else the file stem")
+    parser.add_argument("--split-by", choices=("auto", "family", "subject", "stem", "source"),
+                        default="auto", help="group key kept within one split; family = "
+                        "held-out shape families whole in test, the other families split by "
+                        "subject; auto = family with a creatures metadata table, subject with a "
+                        "characters one, else the file stem")
     parser.add_argument("--split-fractions", type=float, nargs=3, default=(0.8, 0.1, 0.1),
                         metavar=("TRAIN", "VAL", "TEST"), help="default: 0.8 0.1 0.1")
     parser.add_argument("--shard-size", type=int, default=shard_size,

@@ -18,14 +18,16 @@ GAP_COLUMNS = tuple(CONTACT_PAIRS)
 
 
 def character_metadata(meshes_dir: str | Path) -> dict[str, dict[str, Any]]:
-    """Subject, pose, topology, and where the table has them the pose family and the smallest
-    contact gap, per mesh file of a `datagen characters` metadata table (a folder or a URI)."""
+    """Subject, pose, topology, and where the table has them the pose family, the shape family
+    and the smallest contact gap, per mesh file of a `datagen characters` or `datagen
+    creatures` metadata table (a folder or a URI)."""
     folder = Storage(meshes_dir)
     if not folder.exists(METADATA_FILE):
         return {}
     with folder.open(METADATA_FILE) as handle:
         names = pq.read_schema(handle).names
-        optional = [c for c in ("pose_family", *GAP_COLUMNS) if c in names]
+        optional = [c for c in ("pose_family", "family", "contact_gap", *GAP_COLUMNS)
+                    if c in names]
         rows = pq.read_table(handle, columns=["file", "subject", "pose", "topology", *optional])
     extras = {}
     for row in rows.to_pylist():

@@ -23,7 +23,7 @@ from datagen.geometry.cameras import Camera
 from datagen.geometry.errors import InputError
 from datagen.geometry.meshes import is_watertight, load_mesh
 from datagen.jobs.runner import InputItem, Stage
-from datagen.jobs.splits import group_key
+from datagen.jobs.splits import item_split
 from datagen.render.backends.base import (
     BACKENDS,
     RenderedView,
@@ -35,7 +35,7 @@ from datagen.render.cameras import CameraRanges, sample_cameras
 from datagen.render.lights import Environment, Light, LightRanges, sample_lights
 from datagen.render.materials import AlbedoRanges, SurfaceMaterial, mesh_material
 from datagen.render.samples import ReconSamples, SampleRanges, recon_samples
-from schemas.conventions import assign_split, keyed_rng, unit_sphere
+from schemas.conventions import keyed_rng, unit_sphere
 
 STAGE = "render"
 OUTPUTS = ("render", "recon_samples")
@@ -120,13 +120,13 @@ def decode_normals(pixels: np.ndarray) -> np.ndarray:
 
 def _identity(item: InputItem, job: RenderJob) -> dict[str, Any]:
     """The columns every row of a mesh shares."""
-    group = group_key(item, job.split_by)
+    group, split = item_split(item, job.split_by, job.seed, job.split_fractions)
     return {
         "mesh_id": str(Path(item.source).with_suffix("")),
         "source": item.source,
         "source_sha256": item.sha256,
         "group": group,
-        "split": assign_split(group, job.seed, job.split_fractions),
+        "split": split,
         "subject": item.extra.get("subject"),
         "pose": item.extra.get("pose"),
         "topology": item.extra.get("topology"),

@@ -15,8 +15,8 @@ from datagen.geometry.operators import check_operators, negative_fraction, tet_o
 from datagen.geometry.pairs import pair_labels
 from datagen.geometry.tetwild import PRESETS, TetParams, signed_volumes
 from datagen.jobs.runner import InputItem, Stage
-from datagen.jobs.splits import group_key
-from schemas.conventions import assign_split, upper_triangle
+from datagen.jobs.splits import item_split
+from schemas.conventions import upper_triangle
 
 
 def supervision_stage(
@@ -59,7 +59,8 @@ def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
     rows, cols, vals = upper_triangle(ops.L)
     inv_mass = 1.0 / ops.mass
     nonzero = np.abs(labels.L[labels.W == 1])
-    group = group_key(item, params["split_by"])
+    group, split = item_split(item, params["split_by"], params["seed"],
+                              tuple(params["split_fractions"]))
     row = {
         "sample_id": hashlib.sha256(f"{item.sha256}\0{params['params_hash']}".encode())
         .hexdigest()[:32],
@@ -67,7 +68,7 @@ def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
         "source": item.source,
         "source_sha256": item.sha256,
         "group": group,
-        "split": assign_split(group, params["seed"], tuple(params["split_fractions"])),
+        "split": split,
         "subject": item.extra.get("subject"),
         "pose": item.extra.get("pose"),
         "topology": item.extra.get("topology"),

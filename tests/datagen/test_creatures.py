@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import trimesh
-
 from datagen.creatures.assemble import CreatureRanges, creature
+
 from tests.conftest import run_datagen
 
 
