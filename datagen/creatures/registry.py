@@ -33,7 +33,7 @@ class Family:
     params: type
     build: Callable[[Any], Body]
     summary: str
-    edge: float = 0.02
+    edge: float = 0.035
     blend: float = 0.015
     contact_share: float = 0.6
 

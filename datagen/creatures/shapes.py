@@ -14,7 +14,7 @@ import numpy as np
 
 # Circle segments of a sphere of radius r: about one segment per SEGMENT_LENGTH of its
 # circumference, at least MIN_SEGMENTS (a multiple of 4, so spheres stay symmetric).
-SEGMENT_LENGTH = 0.02
+SEGMENT_LENGTH = 0.03
 MIN_SEGMENTS = 16
 MAX_SEGMENTS = 64
 

@@ -8,10 +8,11 @@ Layout under `out` (a folder or a `pyarrow.fs` URI)::
     metadata.parquet                      every instance's rows, written last and whole
     failures.parquet                      instances that could not be made (when any)
 
-Resumption: an instance whose ``instance.json`` is there (same seed and pose count) is not
-made again; an existing mesh with the same bytes is kept, one with other bytes (another run)
-is an error. Every file is written whole (renamed into place locally). An instance that fails
-(its parts not one solid, a pose not closed) becomes a failures row and the batch goes on.
+Resumption: a folder written with another seed is refused up front; an instance whose
+``instance.json`` is there (same seed and pose count) is not made again; an existing mesh with
+the same bytes is kept, one with other bytes (another run) is an error. Every file is written
+whole (renamed into place locally). An instance that fails (its parts not one solid, a pose
+not closed, a broken ``instance.json``) becomes a failures row and the batch goes on.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow.parquet as pq
 import trimesh
 from tqdm import tqdm
 
@@ -142,6 +144,17 @@ class CreaturesSummary:
     failures: list[dict[str, Any]]
 
 
+def check_seed(store: Storage, seed: int) -> None:
+    """ValueError when `store` holds another seed's run (its metadata table says so)."""
+    if not store.exists(METADATA_FILE):
+        return
+    with store.open(METADATA_FILE) as handle:
+        seeds = set(pq.read_table(handle, columns=["seed"])["seed"].to_pylist())
+    if seeds - {seed}:
+        raise ValueError(f"{store.path(METADATA_FILE)} was written with seed "
+                         f"{min(seeds - {seed})}, not {seed}: use a fresh --out folder")
+
+
 def check_families(names: list[str]) -> list[str]:
     """`names` in registry order, or ValueError naming an unknown family."""
     unknown = sorted(set(names) - set(FAMILIES))
@@ -165,6 +178,7 @@ def write_creatures(out: str | Path, families: list[str], per_family: int, poses
     store = Storage(out)
     if store.exists() and not store.is_dir():
         raise ValueError(f"--out {out} is a file; give a folder for the meshes")
+    check_seed(store, seed)
     store.makedirs()
     engine = engine or LocalEngine()
     results: list[dict[str, Any]] = [{} for _ in tasks]
