@@ -7,8 +7,8 @@ Randomness
     i), never on which other families or how many instances a run makes.
 Pose checks
     Every pose is checked (`datagen.creatures.checks`); a pose whose buried share exceeds
-    MAX_BURIED is redrawn with its free ranges halved, up to RETRIES times, and the last draw is
-    kept (its share is recorded).
+    MAX_BURIED is redrawn from the same generator with the next of ATTEMPTS (a smaller share of
+    the free ranges, then no contact sweep); when none passes, the instance fails.
 """
 
 from __future__ import annotations
@@ -27,7 +27,8 @@ from datagen.creatures.rest import RestMesh, rest_mesh
 from schemas.conventions import keyed_rng
 
 MAX_BURIED = 0.02
-RETRIES = 3
+# (share of the free ranges, contact poses allowed) of each successive draw of a pose.
+ATTEMPTS = ((1.0, True), (0.5, True), (0.5, False), (0.25, False))
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,14 +70,16 @@ def make_instance(family: Family, index: int, poses: int, seed: int) -> Instance
     result = []
     for p in range(poses):
         rng = keyed_rng(seed, family.name, instance_key(index), f"pose-{p:02d}")
-        scale = 1.0
-        for _ in range(RETRIES + 1):
-            draw = draw_pose(body, rest, rng, p, family.contact_share, scale)
+        for scale, contacts in ATTEMPTS:
+            draw = draw_pose(body, rest, rng, p, family.contact_share if contacts else 0.0,
+                             scale)
             vertices = posed(body, rest, draw.angles)
             report = check_solid(vertices, rest.faces)
             if report.buried_fraction <= MAX_BURIED:
                 break
-            scale /= 2
+        else:
+            raise ValueError(f"pose {p}: {report.buried_fraction:.1%} of the surface is buried "
+                             f"inside the solid in every draw (over {MAX_BURIED:.0%})")
         if not report.ok:
             raise ValueError(f"pose {p} is not one closed solid (watertight {report.watertight}, "
                              f"{report.bodies} bodies, volume {report.volume:.3g})")

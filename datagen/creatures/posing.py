@@ -58,15 +58,21 @@ def bone_transforms(body: Body, angles: dict[str, float]) -> np.ndarray:
     return world
 
 
-def skin(rest: RestMesh, transforms: np.ndarray) -> np.ndarray:
-    """[V, 3] vertices moved by the weight-blended bone transforms."""
-    blended = (rest.weights @ transforms[:, :3, :].reshape(len(transforms), 12)).reshape(-1, 3, 4)
-    return np.einsum("vij,vj->vi", blended[:, :, :3], rest.vertices) + blended[:, :, 3]
+def skin(rest: RestMesh, transforms: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+    """[V, 3] vertices (only `rows` when given) moved by the weight-blended bone transforms."""
+    weights = rest.sparse_weights if rows is None else rest.sparse_weights[rows]
+    vertices = rest.vertices if rows is None else rest.vertices[rows]
+    blended = (weights @ transforms[:, :3, :].reshape(len(transforms), 12)).reshape(-1, 3, 4)
+    return np.einsum("vij,vj->vi", blended[:, :, :3], vertices) + blended[:, :, 3]
 
 
-def posed(body: Body, rest: RestMesh, angles: dict[str, float]) -> np.ndarray:
-    """The rest mesh's vertices in the pose `angles`."""
-    return skin(rest, bone_transforms(body, angles))
+def posed(body: Body, rest: RestMesh, angles: dict[str, float],
+          rows: np.ndarray | None = None) -> np.ndarray:
+    """The rest mesh's vertices (only `rows` when given) in the pose `angles`; exactly the
+    rest vertices when every angle is 0."""
+    if not any(angles.values()):
+        return (rest.vertices if rows is None else rest.vertices[rows]).copy()
+    return skin(rest, bone_transforms(body, angles), rows)
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,10 +104,15 @@ def sweep_to_contact(body: Body, rest: RestMesh, angles: dict[str, float],
                      contact: Contact) -> tuple[dict[str, float], bool]:
     """`angles` with the contact's motion swept until its groups touch, and whether they do."""
     sets = contact_sets(body, rest, contact)
+    rows = np.concatenate([sets.first, sets.second])
     start = angles.get(contact.motion, 0.0)
+    # Only the two groups' vertices are posed during the sweep, renumbered 0..len(rows).
+    local = ContactSets(np.arange(len(sets.first)), len(sets.first) + np.arange(len(
+        sets.second)))
 
     def touching(value: float) -> bool:
-        return sets.gap(posed(body, rest, {**angles, contact.motion: value})) < TOUCH_DISTANCE
+        moved = posed(body, rest, {**angles, contact.motion: value}, rows)
+        return local.gap(moved) < TOUCH_DISTANCE
 
     if touching(start):
         return angles, True

@@ -16,6 +16,7 @@ Seams
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import manifold3d as m3
@@ -37,6 +38,11 @@ class RestMesh:
     vertices: np.ndarray
     faces: np.ndarray
     weights: np.ndarray
+
+    @functools.cached_property
+    def sparse_weights(self) -> sp.csr_array:
+        """The weights as a sparse matrix (most vertices follow one or two bones)."""
+        return sp.csr_array(self.weights)
 
     @property
     def dominant_bone(self) -> np.ndarray:

@@ -6,12 +6,13 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import igl
 import numpy as np
 import pytest
 import trimesh
 
 from datagen.creatures.families.capsules import CapsuleParams, build
-from datagen.creatures.instance import make_instance
+from datagen.creatures.instance import MAX_BURIED, make_instance
 from datagen.creatures.params import draw_params, ranges
 from datagen.creatures.registry import FAMILIES
 from datagen.creatures.rest import rest_mesh
@@ -21,8 +22,6 @@ from schemas.conventions import TOUCH_DISTANCE, keyed_rng, to_unit_sphere
 # The sweep: instances 0-2 of each family, three poses each (rest, then two drawn poses).
 INSTANCES = 3
 POSES = 3
-# Measured over this sweep: at most 1.1% of a pose's surface buried by posing (multipeds).
-BURIED_BOUND = 0.03
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +37,7 @@ def test_every_pose_is_one_closed_solid(sweep: dict[str, list], name: str) -> No
         for pose in instance.poses:
             report = pose.report
             assert report.watertight and report.bodies == 1 and report.volume > 0, name
-            assert report.buried_fraction <= BURIED_BOUND, (instance.subject, pose.draw)
+            assert report.buried_fraction <= MAX_BURIED, (instance.subject, pose.draw)
             assert np.isfinite(pose.vertices).all()
 
 
@@ -90,14 +89,13 @@ def test_twin_limbs_leave_a_thin_gap() -> None:
     rest = rest_mesh(build(params), FAMILIES["capsules"].edge, FAMILIES["capsules"].blend)
     mesh = trimesh.Trimesh(rest.vertices, rest.faces, process=False)
     assert mesh.is_watertight and mesh.body_count == 1
-    surface = mesh.sample(20000, seed=0)
-    inward = -mesh.face_normals[mesh.nearest.on_surface(surface)[2]]
-    outside_then_in = []
-    for point, direction in zip(surface[::40], inward[::40], strict=True):
-        probe = point - direction * np.linspace(0.002, 0.06, 12)[:, None]  # outward steps
-        inside = mesh.contains(probe)
-        outside_then_in.append(bool((~inside[:2]).all() and inside[2:].any()))
-    assert any(outside_then_in)
+    surface, faces = trimesh.sample.sample_surface(mesh, 20000, seed=0)
+    outward = mesh.face_normals[faces][::40]
+    steps = np.linspace(0.002, 0.06, 12)
+    probes = surface[::40, None, :] + outward[:, None, :] * steps[None, :, None]
+    inside = igl.fast_winding_number(rest.vertices, rest.faces.astype(np.int64),
+                                     probes.reshape(-1, 3)).reshape(len(outward), -1) > 0.5
+    assert ((~inside[:, :2]).all(axis=1) & inside[:, 2:].any(axis=1)).any()
     assert dataclasses.asdict(params)["twin_gap"] == 0.13
 
 

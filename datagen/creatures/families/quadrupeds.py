@@ -68,7 +68,7 @@ def build(p: QuadrupedParams) -> Body:
     b.motion("neck.pitch", "neck", (1, 0, 0), -20, 35)
     b.motion("neck.yaw", "neck", (0, 0, 1), -35, 35)
     b.motion("head.pitch", "head", (1, 0, 0), -20, 30)
-    b.contact("head-to-legs", "neck.pitch", 120, ("head",),
+    b.contact("head-to-legs", "neck.pitch", 90, ("head",),
               ("torso", "front_l.0", "front_l.1", "front_r.0", "front_r.1"))
     step = p.tail_length / p.tail_segments
     tail = hip + np.outer(np.arange(p.tail_segments + 1), [0.0, step, -step * 0.3])
