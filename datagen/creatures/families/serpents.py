@@ -2,7 +2,7 @@
 
 Z up, the head at -Y, metres. Every joint bends by the drawn angle of its half of the body
 (tail-half and front-half yaw, a common pitch), so the body takes smooth S and C curves.
-Contact: the front half coiled until the head touches the tail half.
+Contact: the whole body coiled until the head touches the tail half.
 """
 
 from __future__ import annotations
@@ -45,5 +45,6 @@ def build(p: SerpentParams) -> Body:
     head_r = p.radius * p.head_ratio
     b.part(bones[-1], ellipsoid(points[0] - [0.0, head_r * 0.6, 0.0],
                                 (head_r, head_r * 1.4, head_r * 0.7)))
-    b.contact("coil", "front.yaw", 45, tuple(bones[-3:]), tuple(bones[:half]))
+    b.motion("body.coil", tuple(bones[1:]), (0, 0, 1), -5, 5)
+    b.contact("coil", "body.coil", 45, tuple(bones[-3:]), tuple(bones[:half]))
     return b.build()
