@@ -66,10 +66,6 @@ class Body:
                 return index
         raise KeyError(f"no bone named {name!r}")
 
-    def motion(self, name: str) -> Motion:
-        """The motion called `name`."""
-        return next(m for m in self.motions if m.name == name)
-
 
 @dataclass
 class BodyBuilder:

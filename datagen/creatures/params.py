@@ -36,7 +36,3 @@ def draw_params(cls: type[T], rng: np.random.Generator) -> T:
             values[f.name] = float(rng.uniform(low, high))
     return cls(**values)
 
-
-def ranges(cls: type) -> dict[str, tuple[float, float]]:
-    """Field name -> the range it is drawn from (for documentation and tests)."""
-    return {f.name: f.metadata["range"] for f in dataclasses.fields(cls)}

@@ -64,18 +64,3 @@ def plate(outline: np.ndarray, thickness: float) -> m3.Manifold:
     ball = m3.Manifold.sphere(radius, MIN_SEGMENTS)
     return m3.Manifold.batch_hull([ball.translate(tuple(map(float, p))) for p in outline])
 
-
-def rotation_between(source: Sequence[float], target: Sequence[float]) -> np.ndarray:
-    """The smallest rotation taking direction `source` to direction `target`."""
-    a = np.asarray(source, dtype=np.float64) / np.linalg.norm(source)
-    b = np.asarray(target, dtype=np.float64) / np.linalg.norm(target)
-    axis = np.cross(a, b)
-    sine, cosine = np.linalg.norm(axis), float(a @ b)
-    if sine < 1e-12:
-        if cosine > 0:
-            return np.eye(3)
-        other = np.eye(3)[np.argmin(np.abs(a))]
-        axis = np.cross(a, other) / np.linalg.norm(np.cross(a, other))
-        return 2 * np.outer(axis, axis) - np.eye(3)
-    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    return np.eye(3) + k + k @ k * ((1 - cosine) / sine**2)

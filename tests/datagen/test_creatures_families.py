@@ -13,7 +13,7 @@ import trimesh
 
 from datagen.creatures.families.capsules import CapsuleParams, build
 from datagen.creatures.instance import MAX_BURIED, make_instance
-from datagen.creatures.params import draw_params, ranges
+from datagen.creatures.params import draw_params
 from datagen.creatures.registry import FAMILIES
 from datagen.creatures.rest import rest_mesh
 from datagen.geometry.tetwild import PRESETS, signed_volumes, tetrahedralize
@@ -60,8 +60,9 @@ def test_drawn_parameters_stay_in_their_ranges(name: str) -> None:
     params_class = FAMILIES[name].params
     for i in range(5):
         params = draw_params(params_class, keyed_rng(3, name, str(i)))
-        for field, (low, high) in ranges(params_class).items():
-            assert low <= getattr(params, field) <= high, field
+        for field in dataclasses.fields(params_class):
+            low, high = field.metadata["range"]
+            assert low <= getattr(params, field.name) <= high, field.name
 
 
 def test_limbs_touching_is_common(sweep: dict[str, list]) -> None:

@@ -42,6 +42,44 @@ def _segment(b: BodyBuilder, bone: str, top: np.ndarray, length: float,
     return top - [0.0, 0.0, length]
 
 
+def _leg(b: BodyBuilder, p: RobotParams, side: str, s: float, hip_z: float) -> None:
+    """A thigh, a shin and a foot, LEG_GAP from the other leg, and their motions."""
+    leg = f"leg_{side}"
+    hip = np.array([s * (p.leg_width / 2 + LEG_GAP / 2), 0.0, hip_z])
+    b.bone(f"{leg}.0", "torso", hip)
+    knee = _segment(b, f"{leg}.0", hip, p.leg_length / 2, p.leg_width)
+    b.bone(f"{leg}.1", f"{leg}.0", knee)
+    ankle = _segment(b, f"{leg}.1", knee + [0.0, 0.0, p.leg_width * 0.3],
+                     p.leg_length / 2 - p.leg_width * 0.1, p.leg_width * 0.9)
+    b.part(f"{leg}.1", box(ankle + [0.0, -p.leg_width * 0.4, p.leg_width * 0.25],
+                           (p.leg_width * 1.1, p.leg_width * 2.0, p.leg_width * 0.5)))
+    b.motion(f"{leg}.flexion", f"{leg}.0", (-1, 0, 0), -15, 40)
+    b.motion(f"{leg}.abduction", f"{leg}.0", (0, -s, 0), 0, 20)
+    b.motion(f"{leg}.knee", f"{leg}.1", (1, 0, 0), 0, 60)
+
+
+def _arm(b: BodyBuilder, p: RobotParams, side: str, s: float, top_z: float) -> None:
+    """A shoulder block, an upper arm, a forearm and a hand, their motions and the contact
+    that brings the arm in against the torso."""
+    arm = f"arm_{side}"
+    # The arm hangs ARM_GAP clear of the torso; the shoulder block bridges the gap.
+    inner = p.torso_width / 2 - 0.2 * p.arm_width
+    outer = p.torso_width / 2 + ARM_GAP + p.arm_width
+    shoulder = np.array([s * (outer - p.arm_width / 2), 0.0, top_z - p.arm_width * 0.6])
+    b.bone(f"{arm}.0", "torso", shoulder)
+    b.part(f"{arm}.0", box((s * (inner + outer) / 2, 0.0, shoulder[2]),
+                           (outer - inner, p.arm_width * 1.2, p.arm_width * 1.2)))
+    elbow = _segment(b, f"{arm}.0", shoulder, p.arm_length / 2, p.arm_width)
+    b.bone(f"{arm}.1", f"{arm}.0", elbow)
+    wrist = _segment(b, f"{arm}.1", elbow + [0.0, 0.0, p.arm_width * 0.3],
+                     p.arm_length / 2, p.arm_width * 0.85)
+    b.part(f"{arm}.1", box(wrist + [0.0, 0.0, p.arm_width * 0.3], (p.arm_width * 1.2,) * 3))
+    b.motion(f"{arm}.flexion", f"{arm}.0", (-1, 0, 0), -30, 70)
+    b.motion(f"{arm}.abduction", f"{arm}.0", (0, -s, 0), 0, 70)
+    b.motion(f"{arm}.elbow", f"{arm}.1", (-1, 0, 0), 0, 90)
+    b.contact(f"{arm}-to-body", f"{arm}.abduction", -30, (f"{arm}.0", f"{arm}.1"), ("torso",))
+
+
 def build(p: RobotParams) -> Body:
     """The body of one robot."""
     b = BodyBuilder()
@@ -55,36 +93,8 @@ def build(p: RobotParams) -> Body:
     b.part("torso", box((0.0, 0.0, chest_z), (p.torso_width, p.torso_depth, p.torso_height)))
     top_z = chest_z + p.torso_height / 2
     for side, s in SIDES:
-        leg = f"leg_{side}"
-        hip = np.array([s * (p.leg_width / 2 + LEG_GAP / 2), 0.0, hip_z + pelvis_h * 0.3])
-        b.bone(f"{leg}.0", "torso", hip)
-        knee = _segment(b, f"{leg}.0", hip, p.leg_length / 2, p.leg_width)
-        b.bone(f"{leg}.1", f"{leg}.0", knee)
-        ankle = _segment(b, f"{leg}.1", knee + [0.0, 0.0, p.leg_width * 0.3],
-                         p.leg_length / 2 - p.leg_width * 0.1, p.leg_width * 0.9)
-        b.part(f"{leg}.1", box(ankle + [0.0, -p.leg_width * 0.4, p.leg_width * 0.25],
-                               (p.leg_width * 1.1, p.leg_width * 2.0, p.leg_width * 0.5)))
-        b.motion(f"{leg}.flexion", f"{leg}.0", (-1, 0, 0), -15, 40)
-        b.motion(f"{leg}.abduction", f"{leg}.0", (0, -s, 0), 0, 20)
-        b.motion(f"{leg}.knee", f"{leg}.1", (1, 0, 0), 0, 60)
-        arm = f"arm_{side}"
-        # The arm hangs ARM_GAP clear of the torso; a shoulder block bridges the gap.
-        inner = p.torso_width / 2 - 0.2 * p.arm_width
-        outer = p.torso_width / 2 + ARM_GAP + p.arm_width
-        shoulder = np.array([s * (outer - p.arm_width / 2), 0.0, top_z - p.arm_width * 0.6])
-        b.bone(f"{arm}.0", "torso", shoulder)
-        b.part(f"{arm}.0", box((s * (inner + outer) / 2, 0.0, shoulder[2]),
-                               (outer - inner, p.arm_width * 1.2, p.arm_width * 1.2)))
-        elbow = _segment(b, f"{arm}.0", shoulder, p.arm_length / 2, p.arm_width)
-        b.bone(f"{arm}.1", f"{arm}.0", elbow)
-        wrist = _segment(b, f"{arm}.1", elbow + [0.0, 0.0, p.arm_width * 0.3],
-                         p.arm_length / 2, p.arm_width * 0.85)
-        b.part(f"{arm}.1", box(wrist + [0.0, 0.0, p.arm_width * 0.3], (p.arm_width * 1.2,) * 3))
-        b.motion(f"{arm}.flexion", f"{arm}.0", (-1, 0, 0), -30, 70)
-        b.motion(f"{arm}.abduction", f"{arm}.0", (0, -s, 0), 0, 70)
-        b.motion(f"{arm}.elbow", f"{arm}.1", (-1, 0, 0), 0, 90)
-        b.contact(f"{arm}-to-body", f"{arm}.abduction", -30, (f"{arm}.0", f"{arm}.1"),
-                  ("torso",))
+        _leg(b, p, side, s, hip_z + pelvis_h * 0.3)
+        _arm(b, p, side, s, top_z)
     b.contact("legs-together", "leg_l.abduction", -25, ("leg_l.0", "leg_l.1"),
               ("leg_r.0", "leg_r.1"))
     b.bone("head", "torso", (0.0, 0.0, top_z))

@@ -34,6 +34,30 @@ class WingedParams:
     leg_length: float = span(0.08, 0.2)
 
 
+def _wing(b: BodyBuilder, p: WingedParams, side: str, s: float, z: float) -> None:
+    """A two-piece flat wing on the shoulder, its motions and the folded-wing contact."""
+    half = p.wing_span / 2
+    wing = f"wing_{side}"
+    root = np.array([s * p.torso_radius * 0.5, -p.torso_length * 0.1, z + 0.3 * p.torso_radius])
+    joint = root + [s * half * 0.5, p.wing_chord * 0.1, 0.0]
+    tip = root + [s * half, p.wing_chord * 0.35, 0.0]
+    chord = p.wing_chord
+    b.bone(f"{wing}.0", "torso", root)
+    b.part(f"{wing}.0", plate(np.array([
+        root + [0.0, -chord / 2, 0.0], root + [0.0, chord / 2, 0.0],
+        joint + [s * 0.02, chord * 0.4, 0.0], joint + [s * 0.02, -chord * 0.4, 0.0]]),
+        p.wing_thickness))
+    b.bone(f"{wing}.1", f"{wing}.0", joint)
+    b.part(f"{wing}.1", plate(np.array([
+        joint + [0.0, -chord * 0.4, 0.0], joint + [0.0, chord * 0.4, 0.0],
+        tip + [0.0, chord * p.tip_ratio / 2, 0.0], tip - [0.0, chord * p.tip_ratio / 2, 0.0]]),
+        p.wing_thickness * 0.8))
+    b.motion(f"{wing}.flap", f"{wing}.0", (0, -s, 0), -35, 50)
+    b.motion(f"{wing}.sweep", f"{wing}.0", (0, 0, s), -10, 35)
+    b.motion(f"{wing}.bend", f"{wing}.1", (0, -s, 0), -30, 30)
+    b.contact(f"{wing}-folded", f"{wing}.flap", -110, (f"{wing}.0", f"{wing}.1"), ("torso",))
+
+
 def build(p: WingedParams) -> Body:
     """The body of one winged creature."""
     b = BodyBuilder()
@@ -42,29 +66,8 @@ def build(p: WingedParams) -> Body:
     b.bone("torso", None, center)
     b.part("torso", ellipsoid(center, (p.torso_radius, p.torso_length / 2,
                                        p.torso_radius * 0.9)))
-    half = p.wing_span / 2
     for side, s in SIDES:
-        wing = f"wing_{side}"
-        root = np.array([s * p.torso_radius * 0.5, -p.torso_length * 0.1, z + 0.3 *
-                         p.torso_radius])
-        joint = root + [s * half * 0.5, p.wing_chord * 0.1, 0.0]
-        tip = root + [s * half, p.wing_chord * 0.35, 0.0]
-        chord = p.wing_chord
-        b.bone(f"{wing}.0", "torso", root)
-        b.part(f"{wing}.0", plate(np.array([
-            root + [0.0, -chord / 2, 0.0], root + [0.0, chord / 2, 0.0],
-            joint + [s * 0.02, chord * 0.4, 0.0], joint + [s * 0.02, -chord * 0.4, 0.0]]),
-            p.wing_thickness))
-        b.bone(f"{wing}.1", f"{wing}.0", joint)
-        b.part(f"{wing}.1", plate(np.array([
-            joint + [0.0, -chord * 0.4, 0.0], joint + [0.0, chord * 0.4, 0.0],
-            tip + [0.0, chord * p.tip_ratio / 2, 0.0], tip - [0.0, chord * p.tip_ratio / 2, 0.0]]),
-            p.wing_thickness * 0.8))
-        b.motion(f"{wing}.flap", f"{wing}.0", (0, -s, 0), -35, 50)
-        b.motion(f"{wing}.sweep", f"{wing}.0", (0, 0, s), -10, 35)
-        b.motion(f"{wing}.bend", f"{wing}.1", (0, -s, 0), -30, 30)
-        b.contact(f"{wing}-folded", f"{wing}.flap", -110, (f"{wing}.0", f"{wing}.1"),
-                  ("torso",))
+        _wing(b, p, side, s, z)
         leg = f"leg_{side}"
         hip = center + [s * p.torso_radius * 0.4, p.torso_length * 0.1, 0.0]
         foot = np.array([hip[0], hip[1], 0.015])
