@@ -28,7 +28,7 @@ from schemas.conventions import keyed_rng
 
 MAX_BURIED = 0.02
 # (share of the free ranges, contact poses allowed) of each successive draw of a pose.
-ATTEMPTS = ((1.0, True), (0.5, True), (0.5, False), (0.25, False))
+ATTEMPTS = ((1.0, True), (0.5, True), (0.25, True), (0.5, False), (0.25, False))
 
 
 @dataclass(frozen=True, eq=False)

@@ -13,10 +13,10 @@ Pose families
         every motion uniform in its range.
     contact
         a free pose, then one of the body's contacts: its motion is swept from the drawn angle
-        toward the contact's target in SWEEP_STEP steps, and the first step where the two bone
-        groups come within TOUCH_DISTANCE is refined by bisection, so the parts end touching
-        rather than deeply interpenetrating. A sweep that never touches keeps its last angle
-        (the pose is then labelled free).
+        toward the contact's target in steps of SWEEP_STEP over the motion's bone count, and
+        the first step where the two bone groups come within TOUCH_DISTANCE is refined by
+        bisection, so the parts end touching rather than deeply interpenetrating. A sweep
+        that never touches keeps the drawn angle (the pose is then labelled free).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from datagen.creatures.body import Body, Contact
+from datagen.creatures.body import Body, Contact, Motion
 from datagen.creatures.rest import RestMesh
 from schemas.conventions import TOUCH_DISTANCE
 
@@ -75,6 +75,11 @@ def posed(body: Body, rest: RestMesh, angles: dict[str, float],
     return skin(rest, bone_transforms(body, angles), rows)
 
 
+def body_motion(body: Body, name: str) -> Motion:
+    """The motion of `body` called `name`."""
+    return next(m for m in body.motions if m.name == name)
+
+
 @dataclass(frozen=True, eq=False)
 class ContactSets:
     """Vertex indices of a contact's two bone groups (first group without its rest seam)."""
@@ -102,7 +107,8 @@ def contact_sets(body: Body, rest: RestMesh, contact: Contact) -> ContactSets:
 
 def sweep_to_contact(body: Body, rest: RestMesh, angles: dict[str, float],
                      contact: Contact) -> tuple[dict[str, float], bool]:
-    """`angles` with the contact's motion swept until its groups touch, and whether they do."""
+    """`angles` with the contact's motion swept until its groups touch, and whether they do
+    (`angles` unchanged when they never do)."""
     sets = contact_sets(body, rest, contact)
     rows = np.concatenate([sets.first, sets.second])
     start = angles.get(contact.motion, 0.0)
@@ -116,7 +122,9 @@ def sweep_to_contact(body: Body, rest: RestMesh, angles: dict[str, float],
 
     if touching(start):
         return angles, True
-    steps = max(1, int(np.ceil(abs(contact.toward - start) / SWEEP_STEP)))
+    # A motion that turns several bones moves its far end that many times faster.
+    step = SWEEP_STEP / len(body_motion(body, contact.motion).bones)
+    steps = max(1, int(np.ceil(abs(contact.toward - start) / step)))
     previous = start
     for value in np.linspace(start, contact.toward, steps + 1)[1:]:
         if touching(float(value)):
@@ -126,7 +134,7 @@ def sweep_to_contact(body: Body, rest: RestMesh, angles: dict[str, float],
                 low, high = (low, middle) if touching(middle) else (middle, high)
             return {**angles, contact.motion: high}, True
         previous = float(value)
-    return {**angles, contact.motion: float(contact.toward)}, False
+    return angles, False
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ class Family:
     summary: str
     edge: float = 0.035
     blend: float = 0.015
-    contact_share: float = 0.6
+    contact_share: float = 0.7
 
 
 FAMILIES: dict[str, Family] = {f.name: f for f in (

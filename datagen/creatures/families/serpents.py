@@ -2,7 +2,7 @@
 
 Z up, the head at -Y, metres. Every joint bends by the drawn angle of its half of the body
 (tail-half and front-half yaw, a common pitch), so the body takes smooth S and C curves.
-Contact: the whole body coiled until the head touches the tail half.
+Contact: the whole body coiled until the head touches the body behind it.
 """
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ class SerpentParams:
     length: float = span(1.2, 2.4)
     radius: float = span(0.03, 0.07)
     taper: float = span(0.2, 0.5)
-    wave: float = span(0.0, 0.15)
+    wave: float = span(0.0, 0.05)
     head_ratio: float = span(1.2, 1.8)
 
 
@@ -46,5 +46,5 @@ def build(p: SerpentParams) -> Body:
     b.part(bones[-1], ellipsoid(points[0] - [0.0, head_r * 0.6, 0.0],
                                 (head_r, head_r * 1.4, head_r * 0.7)))
     b.motion("body.coil", tuple(bones[1:]), (0, 0, 1), -5, 5)
-    b.contact("coil", "body.coil", 45, tuple(bones[-3:]), tuple(bones[:half]))
+    b.contact("coil", "body.coil", 45, tuple(bones[-2:]), tuple(bones[:-4]))
     return b.build()
