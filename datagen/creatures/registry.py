@@ -44,7 +44,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
     Family("tailed_bipeds", tailed_bipeds.TailedBipedParams, tailed_bipeds.build,
            "upright torso on two legs, two arms, a long tail"),
     Family("multipeds", multipeds.MultipedParams, multipeds.build,
-           "a segmented trunk with 3-6 leg pairs and 0-2 arm pairs"),
+           "a segmented trunk with 3-6 leg pairs and 0-3 arm pairs"),
     Family("serpents", serpents.SerpentParams, serpents.build,
            "one long tapered chain of 10-16 segments that coils onto itself"),
     Family("tentacled", tentacled.TentacledParams, tentacled.build,

@@ -52,7 +52,8 @@ def draw_mesh(axis: object, mesh: trimesh.Trimesh, colour: tuple[float, float, f
 def contact_sheet(meshes: str | Path, out: Path, per_family: int = 4, pose: str = "pose-01",
                   tile: float = 1.6) -> int:
     """Draw `per_family` instances of every family under `meshes` (a creatures folder or URI)
-    in pose `pose` to the PNG `out`; returns the number of pictures."""
+    in pose `pose` (pose-00 where a run has no such pose) to the PNG `out`; returns the number
+    of pictures."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,6 +64,8 @@ def contact_sheet(meshes: str | Path, out: Path, per_family: int = 4, pose: str 
         rows = pq.read_table(handle, columns=["file", "family", "subject", "pose",
                                               "pose_family"]).to_pylist()
     families = sorted({r["family"] for r in rows})
+    if not any(r["pose"] == pose for r in rows):
+        pose = "pose-00"
     figure, axes = plt.subplots(len(families), per_family, squeeze=False,
                                 figsize=(tile * per_family, tile * len(families)))
     palette = plt.get_cmap("tab10")
