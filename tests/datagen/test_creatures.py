@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 import trimesh
+from PIL import Image
 
 from datagen.creatures.registry import FAMILIES
 from datagen.jobs.runner import InputItem
@@ -49,11 +50,14 @@ def test_a_file_uri_writes_to_its_path(tmp_path: Path) -> None:
     # The bug: --out file:///... used to write to ./file:/... and then crash.
     out = tmp_path / "wf" / "out"
     done = run_datagen("creatures", "--out", f"file://{out}", "--family", "serpents",
-                       "--per-family", "1", "--poses", "2", "--quiet")
+                       "--per-family", "1", "--poses", "2", "--sheet", str(tmp_path / "s.png"),
+                       "--quiet")
     assert (out / "metadata.parquet").is_file()
     assert (out / "serpents" / "serpents-0000" / "pose-01.ply").is_file()
     assert not (Path.cwd() / "file:").exists()
     assert "wrote 2 meshes of 1 instances" in done.stdout
+    with Image.open(tmp_path / "s.png") as sheet:  # one row (a family) of four tiles
+        assert sheet.width > 3 * sheet.height
 
 
 def test_a_rerun_skips_finished_instances_and_remakes_missing_ones(tmp_path: Path) -> None:
