@@ -5,7 +5,8 @@ Layout under `out` (a folder or a `pyarrow.fs` URI)::
 
     <family>/<family>-IIII/pose-PP.ply    one closed solid per pose (binary PLY, metres)
     <family>/<family>-IIII/instance.json  written after the instance's meshes: its rows
-    metadata.parquet                      every instance's rows, written last and whole
+    metadata.parquet                      the rows of every finished instance in the folder
+                                          (this run's and earlier runs'), written last, whole
     failures.parquet                      instances that could not be made (when any)
 
 Resumption: a folder written with another seed is refused up front; an instance whose
@@ -144,6 +145,30 @@ class CreaturesSummary:
     failures: list[dict[str, Any]]
 
 
+def earlier_rows(store: Storage, tasks: list[Task], seed: int
+                 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Rows of the instances finished under `store` by earlier runs that are not among
+    `tasks` (other families, more instances), so the metadata table lists everything there;
+    and a failures row for each such instance whose ``instance.json`` cannot be read."""
+    mine = {task.folder for task in tasks}
+    rows, failures = [], []
+    for family in FAMILIES:
+        for subject in store.names(family):
+            folder = f"{family}/{subject}"
+            if folder in mine or not store.exists(folder, MARKER):
+                continue
+            try:
+                done = json.loads(store.read_bytes(folder, MARKER))
+                if done["seed"] != seed:
+                    raise ValueError(f"written with seed {done['seed']}, not {seed}")
+                rows += done["rows"]
+            except (ValueError, KeyError) as exc:
+                failures.append({"stage": KIND, "source": folder, "source_sha256": None,
+                                 "step": "read", "error_class": type(exc).__name__,
+                                 "message": str(exc).splitlines()[0], "unit": subject})
+    return rows, failures
+
+
 def check_seed(store: Storage, seed: int) -> None:
     """ValueError when `store` holds another seed's run (its metadata table says so)."""
     if not store.exists(METADATA_FILE):
@@ -194,7 +219,11 @@ def write_creatures(out: str | Path, families: list[str], per_family: int, poses
                 bar.update()
     rows = [row for result in results for row in result.get("rows", [])]
     failures = [result["failure"] for result in results if "failure" in result]
-    store.write_table(table_from_rows(rows, KIND), METADATA_FILE)
+    earlier, unreadable = earlier_rows(store, tasks, seed)
+    order = {name: i for i, name in enumerate(FAMILIES)}
+    table_rows = sorted(rows + earlier, key=lambda r: (order[r["family"]], r["file"]))
+    failures += unreadable
+    store.write_table(table_from_rows(table_rows, KIND), METADATA_FILE)
     if failures:
         store.write_table(table_from_rows(failures, "failures"), FAILURES_FILE)
     elif store.exists(FAILURES_FILE):

@@ -74,6 +74,19 @@ def test_a_rerun_skips_finished_instances_and_remakes_missing_ones(tmp_path: Pat
     assert kept.stat().st_mtime == 0  # not rewritten
 
 
+def test_a_run_of_other_families_adds_to_the_metadata(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    run_datagen("creatures", "--out", str(out), "--family", "robots", "--per-family", "2",
+                "--poses", "1", "--quiet")
+    run_datagen("creatures", "--out", str(out), "--family", "serpents", "--per-family", "1",
+                "--poses", "2", "--quiet")
+    rows = pq.read_table(out / "metadata.parquet").to_pylist()
+    assert [r["file"] for r in rows] == ["serpents/serpents-0000/pose-00.ply",
+                                         "serpents/serpents-0000/pose-01.ply",
+                                         "robots/robots-0000/pose-00.ply",
+                                         "robots/robots-0001/pose-00.ply"]
+
+
 def test_one_broken_instance_is_a_failure_row_and_the_rest_is_written(tmp_path: Path) -> None:
     out = tmp_path / "out"
     run_datagen("creatures", "--out", str(out), *SMALL)
