@@ -13,7 +13,6 @@ Pose checks
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -86,7 +85,3 @@ def make_instance(family: Family, index: int, poses: int, seed: int) -> Instance
         result.append(PosedMesh(vertices, draw, report, contact_gaps(body, rest, vertices)))
     return Instance(family.name, index, params, rest, result)
 
-
-def params_record(instance: Instance) -> dict[str, Any]:
-    """The drawn parameters of an instance, as the metadata records them."""
-    return dataclasses.asdict(instance.params)

@@ -18,6 +18,7 @@ not closed, a broken ``instance.json``) becomes a failures row and the batch goe
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 from dataclasses import dataclass
@@ -29,7 +30,7 @@ import pyarrow.parquet as pq
 import trimesh
 from tqdm import tqdm
 
-from datagen.creatures.instance import Instance, make_instance, params_record
+from datagen.creatures.instance import Instance, make_instance
 from datagen.creatures.registry import FAMILIES
 from datagen.jobs.engines import Engine, LocalEngine, report_progress
 from schemas import table_from_rows
@@ -50,10 +51,12 @@ class Task:
 
     @property
     def subject(self) -> str:
+        """The instance id, e.g. robots-0003."""
         return f"{self.family}-{self.index:04d}"
 
     @property
     def folder(self) -> str:
+        """The instance's folder below the output, e.g. robots/robots-0003."""
         return f"{self.family}/{self.subject}"
 
 
@@ -87,7 +90,7 @@ def instance_rows(instance: Instance, seed: int) -> list[dict[str, Any]]:
             "topology": instance.subject,
             "pose_family": pose.draw.family,
             "contact": pose.draw.contact,
-            "params": json.dumps(params_record(instance)),
+            "params": json.dumps(dataclasses.asdict(instance.params)),
             "pose_angles": json.dumps({k: round(v, 4) for k, v in pose.draw.angles.items()}),
             "gaps": json.dumps(gaps),
             "contact_gap": min(gaps.values()) if gaps else None,
@@ -137,7 +140,7 @@ def write_instance(task: Task, out: Storage, poses: int, seed: int) -> dict[str,
 
 @dataclass(frozen=True)
 class CreaturesSummary:
-    """What a run wrote: metadata path, meshes, instances, and the failures' rows."""
+    """What a run wrote: metadata path, this run's meshes and instances, the failures' rows."""
 
     metadata: str
     meshes: int
@@ -219,6 +222,7 @@ def write_creatures(out: str | Path, families: list[str], per_family: int, poses
                 bar.update()
     rows = [row for result in results for row in result.get("rows", [])]
     failures = [result["failure"] for result in results if "failure" in result]
+    made = len(tasks) - len(failures)
     earlier, unreadable = earlier_rows(store, tasks, seed)
     order = {name: i for i, name in enumerate(FAMILIES)}
     table_rows = sorted(rows + earlier, key=lambda r: (order[r["family"]], r["file"]))
@@ -228,5 +232,4 @@ def write_creatures(out: str | Path, families: list[str], per_family: int, poses
         store.write_table(table_from_rows(failures, "failures"), FAILURES_FILE)
     elif store.exists(FAILURES_FILE):
         store.delete(FAILURES_FILE)
-    return CreaturesSummary(store.path(METADATA_FILE), len(rows), len(tasks) - len(failures),
-                            failures)
+    return CreaturesSummary(store.path(METADATA_FILE), len(rows), made, failures)
