@@ -8,6 +8,8 @@ import scipy.sparse as sp
 
 import schemas
 from schemas.conventions import (
+    UNSEEN_FAMILIES,
+    assign_family_split,
     assign_split,
     full_laplacian,
     keyed_rng,
@@ -48,6 +50,17 @@ def test_splits_are_stable_and_follow_the_fractions():
     shares = [splits.count(name) / len(splits) for name in ("train", "val", "test")]
     np.testing.assert_allclose(shares, fractions, atol=0.03)
     assert splits != [assign_split(f"subject-{i}", 8, fractions) for i in range(3000)]
+
+
+def test_unseen_families_are_test_whole_and_seen_ones_split_by_subject():
+    fractions = (0.8, 0.1, 0.1)
+    for family in UNSEEN_FAMILIES:
+        assert {assign_family_split(family, f"{family}-{i:04d}", seed, fractions)
+                for i in range(200) for seed in (0, 1)} == {"test"}
+    seen = [assign_family_split("robots", f"robots-{i:04d}", 7, fractions) for i in range(3000)]
+    assert seen == [assign_split(f"robots-{i:04d}", 7, fractions) for i in range(3000)]
+    shares = [seen.count(name) / len(seen) for name in ("train", "val", "test")]
+    np.testing.assert_allclose(shares, fractions, atol=0.03)
 
 
 def test_unit_sphere_frame():
