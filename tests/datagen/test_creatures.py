@@ -26,9 +26,10 @@ def _files(root: Path) -> dict[str, bytes]:
             if p.is_file()}
 
 
-def test_the_same_seed_writes_the_same_bytes(tmp_path: Path) -> None:
+def test_the_same_seed_writes_the_same_bytes_on_one_or_two_workers(tmp_path: Path) -> None:
     run_datagen("creatures", "--out", str(tmp_path / "a"), "--seed", "3", *SMALL)
-    run_datagen("creatures", "--out", str(tmp_path / "b"), "--seed", "3", *SMALL)
+    run_datagen("creatures", "--out", str(tmp_path / "b"), "--seed", "3", "--workers", "2",
+                *SMALL)
     run_datagen("creatures", "--out", str(tmp_path / "c"), "--seed", "4", *SMALL)
     a, b, c = (_files(tmp_path / name) for name in "abc")
     meshes = sorted(name for name in a if name.endswith(".ply"))
