@@ -103,7 +103,7 @@ def test_twin_limbs_leave_a_thin_gap() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", list(FAMILIES))
 def test_a_posed_mesh_of_every_family_tetrahedralizes(name: str, tmp_path: Path) -> None:
-    # Measured with the fast preset on a loaded 2-core machine: 12-75 s per family.
+    # Measured with the fast preset on a loaded 2-core machine: 10-64 s per family.
     instance = make_instance(FAMILIES[name], 0, 2, seed=0)
     vertices, _, _ = to_unit_sphere(instance.poses[1].vertices)
     tet = tetrahedralize(vertices, instance.rest.faces, PRESETS["fast"], tmp_path,
