@@ -70,11 +70,18 @@ class CharactersOptions:
 
 @dataclass(frozen=True)
 class CreaturesOptions:
-    """The flags of `datagen creatures` (added by `_add_creatures`), as a workflow sets them."""
+    """`datagen creatures`: which shape families, how many instances and poses, and where."""
 
-    out: Path = field(metadata=option("folder for the meshes", parse=Path))
-    count: int = field(default=16, metadata=option("creatures to write"))
+    out: str | Path = field(metadata=option("folder (or pyarrow.fs URI) for the meshes",
+                                            parse=location))
+    family: tuple[str, ...] = field(default=(), metadata=option(
+        "families to make (see the description)", metavar="NAME", shown_default="all"))
+    per_family: int = field(default=8, metadata=option("instances per family"))
+    poses: int = field(default=4, metadata=option("poses per instance, pose-00 the rest pose"))
     seed: int = field(default=0, metadata=option("seed of every random draw"))
+    sheet: Path | None = field(default=None, metadata=option(
+        "also draw a contact sheet PNG of pose-01 of up to four instances per family",
+        parse=Path))
     quiet: bool = field(default=False, metadata=option("no progress bar"))
 
 
@@ -116,12 +123,27 @@ def _characters(args: argparse.Namespace, engine: Engine | None = None) -> int:
     return 0
 
 
-def _creatures(args: argparse.Namespace) -> int:
-    from datagen.creatures.assemble import write_creatures
+def _creatures(args: argparse.Namespace, engine: Engine | None = None) -> int:
+    from datagen.creatures.registry import FAMILIES
+    from datagen.creatures.writer import write_creatures
 
-    metadata = write_creatures(args.out, args.count, args.seed, progress=not args.quiet)
-    print(f"wrote {args.count} creatures to {args.out} (metadata: {metadata})")
-    return 0
+    with command_engine(args, engine) as runner:
+        summary = write_creatures(args.out, list(args.family or FAMILIES), args.per_family,
+                                  args.poses, args.seed, progress=not args.quiet,
+                                  engine=runner)
+    for failure in summary.failures:
+        print(f"FAILED {failure['source']} [{failure['step']}] {failure['error_class']}: "
+              f"{failure['message']}", file=sys.stderr)
+    print(f"wrote {summary.meshes} meshes of {summary.instances} instances to {args.out} "
+          f"(metadata: {summary.metadata})")
+    if args.sheet is not None:
+        from datagen.creatures.sheet import contact_sheet
+
+        count = contact_sheet(args.out, args.sheet)
+        print(f"contact sheet of {count} instances: {args.sheet}")
+    if summary.failures:
+        print(f"{len(summary.failures)} instance(s) failed: see {args.out}/failures.parquet")
+    return 1 if summary.failures else 0
 
 
 def _tet_params(args: argparse.Namespace) -> TetParams:
@@ -196,17 +218,20 @@ def _add_characters(commands: argparse._SubParsersAction) -> None:
 
 
 def _add_creatures(commands: argparse._SubParsersAction) -> None:
+    from datagen.creatures.registry import FAMILIES
+
     parser = commands.add_parser(
         "creatures",
-        help="random non-human creatures: capsule limbs and a sphere head on a capsule torso",
-        description="Write N watertight creatures (manifold3d unions of capsules and spheres), "
-        "half of them with two limbs side by side a small gap apart, and metadata.parquet: a "
-        "zero-shot test set for a network trained on human bodies.",
+        help="shape families of watertight non-human characters, several poses each",
+        description="Write --per-family instances of each --family (manifold3d unions of "
+        "capsules, ellipsoids, boxes and flat plates, meshed once in the rest pose), each in "
+        "--poses poses made by skinning those vertices, so vertex i corresponds across the "
+        "poses of an instance; and metadata.parquet with every drawn parameter. Families: "
+        + "; ".join(f"{f.name} ({f.summary})" for f in FAMILIES.values())
+        + ". Reruns skip finished instances.",
     )
-    parser.add_argument("--out", type=Path, required=True, help="folder for the meshes")
-    parser.add_argument("--count", type=int, default=16, help="creatures to write")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
-    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_options(parser, CreaturesOptions)
+    add_engine_options(parser)
     parser.set_defaults(func=_creatures)
 
 
@@ -223,9 +248,7 @@ def _add_inspect(commands: argparse._SubParsersAction) -> None:
 
 STAGES: dict[str, StageCommand] = {
     "characters": StageCommand("characters", ((CharactersOptions, None),), _characters),
-    # creatures runs in-process and takes no engine yet (it is being made a runner stage)
-    "creatures": StageCommand("creatures", ((CreaturesOptions, None),),
-                              lambda args, engine: _creatures(args)),
+    "creatures": StageCommand("creatures", ((CreaturesOptions, None),), _creatures),
     "supervise": StageCommand("supervise", ((SuperviseOptions, None), (JobOptions, None)),
                               _supervise, shard_size=8),
     "render": StageCommand("render", (*RENDER_OPTIONS.items(), (JobOptions, None)),

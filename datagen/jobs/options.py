@@ -15,8 +15,10 @@ class JobOptions:
     """How a stage's inputs are split and its units rerun (the shard size is per stage)."""
 
     split_by: str = field(default="auto", metadata=option(
-        "group key kept within one split; auto = subject when a characters metadata table is "
-        "present, else the file stem", choices=("auto", "subject", "stem", "source")))
+        "group key kept within one split; family = held-out shape families whole in test, the "
+        "other families split by subject; auto = family with a creatures metadata table, "
+        "subject with a characters one, else the file stem",
+        choices=("auto", "family", "subject", "stem", "source")))
     split_fractions: tuple[float, float, float] = field(
         default=(0.8, 0.1, 0.1), metadata=option("train, val and test shares",
                                                  metavar=("TRAIN", "VAL", "TEST")))
