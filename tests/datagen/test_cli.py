@@ -18,7 +18,4 @@ def test_a_stage_namespace_is_what_its_command_line_parses(name: str) -> None:
     parsed.pop("command")
     given = dict(zip(REQUIRED[name][::2], REQUIRED[name][1::2], strict=True))
     values = {flag.lstrip("-"): parsed[flag.lstrip("-")] for flag in given}
-    built = vars(STAGES[name].namespace(values))
-    if name == "creatures":  # no engine flags until creatures is a runner stage
-        built = {k: v for k, v in built.items() if k not in ("engine", "address", "workers")}
-    assert built == parsed
+    assert vars(STAGES[name].namespace(values)) == parsed
