@@ -40,8 +40,9 @@ demo: setup
 	# deformed with the shipped models in models/.
 	$(PY) -m pipelines.image.examples --render $(DEMO_DIR)/render/render --out $(DEMO_DIR)/deform
 	$(VENV)/bin/popout deform-image $(DEMO_DIR)/deform/input.png --handles $(DEMO_DIR)/deform/handles.txt \
-		--targets $(DEMO_DIR)/deform/targets.txt --out $(DEMO_DIR)/deformed.png --gif $(DEMO_DIR)/deformed.gif
-	@echo "deformed image: $(DEMO_DIR)/deformed.png; its motion: $(DEMO_DIR)/deformed.gif"
+		--targets $(DEMO_DIR)/deform/targets.txt --out $(DEMO_DIR)/deformed.png --gif $(DEMO_DIR)/deformed.gif \
+		--figure $(DEMO_DIR)/demo.png
+	@echo "deformed image: $(DEMO_DIR)/deformed.png; its motion: $(DEMO_DIR)/deformed.gif; input, result and reconstruction: $(DEMO_DIR)/demo.png"
 
 test: setup
 	$(VENV)/bin/ruff check .

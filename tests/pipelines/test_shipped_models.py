@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 
 import pytest
-import torch
 
 from pipelines.deform.handles import farthest_point_handles
 from pipelines.evaluation.methods import (
@@ -17,9 +16,13 @@ from pipelines.evaluation.methods import (
 )
 from pipelines.evaluation.metrics import weight_l1
 from pipelines.laplacian.checkpoints import load_checkpoint
-from pipelines.reconstruction.reconstruct import load_reconstructor
+from pipelines.reconstruction.evaluate import in_view_frame
+from pipelines.reconstruction.inflation import InflatedSilhouette
+from pipelines.reconstruction.metrics import inside, occupancy_iou
+from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct_surface
 from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, MODELS
 from tests.fixtures.heldout import SHAPES, heldout_shape
+from tests.fixtures.heldout_views import VIEWS, heldout_view
 
 LIMIT_BYTES = 25 * 2**20
 
@@ -31,13 +34,26 @@ def test_shipped_model_is_present_small_and_documented(path):
     assert f"`{path.name}`" in (MODELS / "README.md").read_text()
 
 
-def test_shipped_reconstructor_loads_and_answers_an_image():
-    model = load_reconstructor(DEFAULT_RECON)
-    size = model.config.image_size
-    with torch.no_grad():
-        features = model.encode(torch.zeros(1, 4, size, size))
-        logits = model.occupancy_logits(features, torch.zeros(1, 5, 3))
-    assert logits.shape[-2:] == (1, 5) and torch.isfinite(logits).all()
+# Occupancy IoU of the shipped reconstructor at the stored views' query points, measured when
+# it was shipped (0.389 and 0.279; the inflated-silhouette floor scores 0.206 and 0.157).
+RECON_IOU = {VIEWS[0]: 0.389, VIEWS[1]: 0.279}
+
+
+@pytest.mark.parametrize("view", VIEWS, ids=lambda v: f"{v[0]}-{v[1]}")
+def test_shipped_reconstructor_beats_the_floor_on_held_out_views(view) -> None:
+    """On two held-out views the shipped model keeps its measured IoU (within 10%) and beats
+    the no-learning floor (the silhouette inflated by its distance transform) by 0.05."""
+    stored = heldout_view(*view)
+    scores = {}
+    for name, method in (("model", load_reconstructor(DEFAULT_RECON)),
+                         ("floor", InflatedSilhouette())):
+        surface = reconstruct_surface(stored.image, None, method)
+        placed = in_view_frame(surface.mesh, stored.row, surface.camera, surface.box,
+                               method.config.image_size)
+        scores[name] = occupancy_iou(inside(placed, stored.query_points),
+                                     stored.occupancy > 0)
+    assert scores["model"] >= 0.9 * RECON_IOU[view]
+    assert scores["model"] >= scores["floor"] + 0.05
 
 
 def test_shipped_laplacian_is_calibrated():
