@@ -36,6 +36,7 @@ from pipelines.evaluation.tables import (
     write_tables,
 )
 from pipelines.image.cli import add_deform_image, add_image_benchmark
+from pipelines.image.edit.cli import add_edit
 from pipelines.inference.assemble import RULES
 from pipelines.inference.predict import (
     inference_settings,
@@ -319,6 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_reconstruction_parsers(commands)
     add_deform_image(commands)
     add_image_benchmark(commands)
+    add_edit(commands)
     return parser
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -76,11 +77,18 @@ def write_png(path: Path, image: np.ndarray) -> None:
 
 
 def write_gif(path: Path, frames: list[np.ndarray]) -> None:
-    """Write frames (RGB, or RGBA composited over white: GIF has no partial transparency) as a
-    looping GIF."""
+    """Write frames as a looping GIF (`gif_bytes`), making the folder."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(gif_bytes(frames))
+
+
+def gif_bytes(frames: list[np.ndarray]) -> bytes:
+    """Frames (RGB, or RGBA composited over white: GIF has no partial transparency) as the
+    bytes of a looping GIF."""
     flat = [frame if frame.shape[2] == 3 else np.round(
         frame[..., :3] * (frame[..., 3:] / 255.0) + 255.0 * (1 - frame[..., 3:] / 255.0)
     ).astype(np.uint8) for frame in frames]
     first, *rest = (Image.fromarray(frame) for frame in flat)
-    first.save(path, format="GIF", save_all=True, append_images=rest, duration=FRAME_MS, loop=0)
+    out = io.BytesIO()
+    first.save(out, format="GIF", save_all=True, append_images=rest, duration=FRAME_MS, loop=0)
+    return out.getvalue()

@@ -1,0 +1,1 @@
+"""`popout edit`: a local web page for 3D-aware image editing and the HTTP API it uses."""

@@ -1,0 +1,226 @@
+"""The ASGI app of `popout edit`: the page (static files held in memory, so no path a client
+sends reaches the file system) and the HTTP API it uses (README, "Interactive editing").
+
+Every request the server will not serve is answered with a 4xx and {"error": "<one line>"}:
+a `RequestError` raised anywhere below, a route or method that does not exist, or a body over
+the upload limit. Poses and solves run in worker threads, so a drag never blocks a status poll.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Callable
+from contextlib import asynccontextmanager
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response
+from starlette.routing import Route
+
+from datagen.geometry.cameras import to_camera
+from pipelines.image.deformation import Rest
+from pipelines.image.edit.automask import grabcut_mask
+from pipelines.image.edit.errors import RequestError
+from pipelines.image.edit.poses import PoseRequest, pose_request
+from pipelines.image.edit.sessions import Session, SessionStore
+from pipelines.image.edit.uploads import decode_rgb, image_size, store_picture
+from pipelines.image.image_io import gif_bytes
+
+MEGABYTE = 1 << 20
+DEFAULT_MAX_UPLOAD_MB = 20
+# Content types of the static files, by suffix.
+TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+         ".css": "text/css; charset=utf-8", ".txt": "text/plain; charset=utf-8",
+         ".md": "text/plain; charset=utf-8"}
+# zlib level of the PNGs a drag receives: level 1 is several times faster than the default
+# and the pixels are the same.
+FAST_PNG = 1
+
+
+def static_files() -> dict[str, tuple[bytes, str]]:
+    """Every file under the package's static/ folder, read once: URL name -> (bytes, type)."""
+    root = resources.files("pipelines.image.edit") / "static"
+    files: dict[str, tuple[bytes, str]] = {}
+
+    def walk(folder: Any, prefix: str) -> None:
+        for entry in folder.iterdir():
+            if entry.is_dir():
+                walk(entry, f"{prefix}{entry.name}/")
+            elif Path(entry.name).suffix in TYPES:
+                files[prefix + entry.name] = (entry.read_bytes(), TYPES[Path(entry.name).suffix])
+
+    walk(root, "")
+    return files
+
+
+def png_bytes(image: np.ndarray, level: int = 6) -> bytes:
+    """An RGB, RGBA or grey uint8 array as PNG bytes."""
+    out = io.BytesIO()
+    Image.fromarray(image).save(out, format="PNG", compress_level=level)
+    return out.getvalue()
+
+
+async def read_body(request: Request, limit: int) -> bytes:
+    """The request body, or a 413 as soon as it passes `limit` bytes (declared or sent)."""
+    declared = request.headers.get("content-length", "")
+    if declared.isdigit() and int(declared) > limit:
+        raise RequestError(413, f"the request is {int(declared) / MEGABYTE:.1f} MB; the "
+                           f"limit is {limit / MEGABYTE:g} MB (--max-upload-mb)")
+    chunks, total = [], 0
+    async for chunk in request.stream():
+        total += len(chunk)
+        if total > limit:
+            raise RequestError(413, f"the request is over the {limit / MEGABYTE:g} MB limit "
+                               "(--max-upload-mb)")
+        chunks.append(chunk)
+    return b"".join(chunks)
+
+
+async def read_form(request: Request, limit: int, names: tuple[str, ...]) -> dict[str, bytes]:
+    """The files of a multipart body by field name (only `names`; the first is required)."""
+    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
+        raise RequestError(400, "send the image as multipart/form-data (field 'image')")
+    body = await read_body(request, limit)
+
+    async def replay() -> dict:
+        return {"type": "http.request", "body": body, "more_body": False}
+
+    try:
+        form = await Request(request.scope, replay).form(max_files=len(names), max_fields=8)
+    except HTTPException as exc:
+        raise RequestError(400, f"malformed multipart body: {exc.detail}") from exc
+    files: dict[str, bytes] = {}
+    for name in names:
+        part = form.get(name)
+        if part is not None and not isinstance(part, UploadFile):
+            raise RequestError(400, f"field {name!r} must be a file")
+        if part is not None:
+            files[name] = await part.read()
+    await form.close()
+    if names[0] not in files:
+        raise RequestError(400, f"the multipart body has no file field {names[0]!r}")
+    return files
+
+
+def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB * MEGABYTE,
+              startup: dict[str, bytes] | None = None) -> Starlette:
+    """The app over a session store; `startup` holds the image (and mask) given on the
+    command line, which the page opens first."""
+    files = static_files()
+    startup = startup or {}
+
+    async def page(request: Request) -> Response:
+        return Response(files["index.html"][0], media_type=files["index.html"][1])
+
+    async def static(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in files:
+            raise RequestError(404, f"no static file {name!r}")
+        return Response(files[name][0], media_type=files[name][1])
+
+    async def startup_files(request: Request) -> Response:
+        return JSONResponse({name: name in startup for name in ("image", "mask")})
+
+    async def startup_file(request: Request) -> Response:
+        name = request.path_params["name"]
+        if name not in startup:
+            raise RequestError(404, f"no {name} was given on the command line")
+        return Response(startup[name], media_type="application/octet-stream")
+
+    async def masks(request: Request) -> Response:
+        image = (await read_form(request, max_upload_bytes, ("image",)))["image"]
+        rgb = await run_in_threadpool(decode_rgb, image)
+        try:
+            mask = await run_in_threadpool(grabcut_mask, rgb)
+        except ValueError as exc:
+            raise RequestError(422, str(exc)) from exc
+        return Response(png_bytes(np.where(mask, 255, 0).astype(np.uint8)),
+                        media_type="image/png")
+
+    async def create(request: Request) -> Response:
+        parts = await read_form(request, max_upload_bytes, ("image", "mask"))
+        width, height = image_size(parts["image"], "image")
+        session = await run_in_threadpool(
+            store.create, lambda folder: store_picture(folder, parts["image"], parts.get("mask")))
+        return JSONResponse({"id": session.id, "width": width, "height": height},
+                            status_code=201)
+
+    async def status(request: Request) -> Response:
+        return JSONResponse(store.get(request.path_params["id"]).describe())
+
+    def posing(work: Callable[[Session, PoseRequest, str], Response], media_type: str,
+               **options: bool) -> Callable:
+        async def endpoint(request: Request) -> Response:
+            session = store.get(request.path_params["id"])
+            pose = pose_request(await read_body(request, max_upload_bytes), session.size,
+                                **options)
+            return await run_in_threadpool(work, session, pose, media_type)
+        return endpoint
+
+    def deform(session: Session, pose: PoseRequest, media_type: str) -> Response:
+        return Response(png_bytes(session.pose(pose), FAST_PNG), media_type=media_type)
+
+    def motion(session: Session, pose: PoseRequest, media_type: str) -> Response:
+        return Response(gif_bytes(session.motion(pose)), media_type=media_type)
+
+    def weights(session: Session, pose: PoseRequest, media_type: str) -> Response:
+        _, rig = session.rig(pose)
+        return JSONResponse({"indices": rig.indices.tolist(),
+                             "weights": np.round(rig.weights, 4).tolist()})
+
+    async def points(request: Request) -> Response:
+        session = store.get(request.path_params["id"])
+        return JSONResponse(await run_in_threadpool(_points_json, session.ready()[0]))
+
+    async def request_error(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, RequestError)
+        return JSONResponse({"error": exc.message}, status_code=exc.status)
+
+    async def http_error(request: Request, exc: Exception) -> Response:
+        assert isinstance(exc, HTTPException)
+        return JSONResponse({"error": " ".join(str(exc.detail).split())},
+                            status_code=exc.status_code)
+
+    async def server_error(request: Request, exc: Exception) -> Response:
+        return JSONResponse({"error": f"internal error: {type(exc).__name__}: "
+                             + " ".join(str(exc).split())}, status_code=500)
+
+    @asynccontextmanager
+    async def lifespan(app: Starlette):  # noqa: ANN202 (an async context manager)
+        yield
+        store.close()
+
+    routes = [
+        Route("/", page),
+        Route("/static/{name:path}", static),
+        Route("/api/startup", startup_files),
+        Route("/api/startup/{name}", startup_file),
+        Route("/api/masks", masks, methods=["POST"]),
+        Route("/api/images", create, methods=["POST"]),
+        Route("/api/images/{id}", status),
+        Route("/api/images/{id}/deform", posing(deform, "image/png"), methods=["POST"]),
+        Route("/api/images/{id}/motion", posing(motion, "image/gif", motion=True),
+              methods=["POST"]),
+        Route("/api/images/{id}/weights", posing(weights, "application/json", targets=False),
+              methods=["POST"]),
+        Route("/api/images/{id}/points", points),
+    ]
+    return Starlette(routes=routes, lifespan=lifespan,
+                     exception_handlers={RequestError: request_error, HTTPException: http_error,
+                                         Exception: server_error})
+
+
+def _points_json(rest: Rest) -> dict:
+    """The reconstruction's points (camera frame: x right, y down, z away) and colours, for
+    the page's 3D view."""
+    local = to_camera(rest.recon.points, rest.recon.camera)
+    return {"points": np.round(local, 4).tolist(),
+            "colors": np.round(rest.recon.colors, 3).tolist()}

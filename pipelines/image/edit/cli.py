@@ -1,0 +1,137 @@
+"""`popout edit`: load the models, serve the page and its API on a local port, print the URL
+(registered in `pipelines.cli`)."""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import socket
+import sys
+import tempfile
+from functools import partial
+from pathlib import Path
+
+from pipelines.image.edit.app import DEFAULT_MAX_UPLOAD_MB, MEGABYTE, build_app
+from pipelines.image.edit.sessions import Pipeline, SessionStore
+from pipelines.image.edit.texture import texture_sampler
+from pipelines.image.image_io import Picture
+from pipelines.image.render import HiddenColours
+from pipelines.image.weights import LEARNED, MARCHING_CUBES, learned_solver, marching_cubes_solver
+from pipelines.inference.predict import inference_settings, load_model
+from pipelines.options import (
+    add_model_options,
+    add_reconstruction_options,
+    add_run_options,
+    solver_settings,
+)
+from pipelines.reconstruction.reconstruct import Reconstruction, load_reconstructor, reconstruct
+from pipelines.shipped_models import require_model
+
+
+def model_pipeline(args: argparse.Namespace) -> Pipeline:
+    """The pipeline of `popout deform-image` with the same flags: the reconstructor, its
+    texture for hidden surfaces, and the learned and marching-cubes solvers."""
+    recon_model = load_reconstructor(require_model(args.recon, "reconstructor"))
+    checkpoint = require_model(args.checkpoint, "Laplacian network")
+    model, _ = load_model(checkpoint, args.device)
+    settings = solver_settings(args)
+
+    def rebuild(picture: Picture) -> Reconstruction:
+        return reconstruct(picture.image, picture.reconstructor_mask, recon_model,
+                           resolution=args.resolution, tet_quality=args.tet_quality)
+
+    def hidden(picture: Picture, recon: Reconstruction) -> HiddenColours:
+        return texture_sampler(recon_model, picture.image, recon.camera,
+                               picture.reconstructor_mask)
+
+    return Pipeline(rebuild, hidden, {
+        LEARNED: partial(learned_solver, model=model, inference=inference_settings(checkpoint),
+                         settings=settings),
+        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings),
+    })
+
+
+def listening_socket(host: str, port: int) -> socket.socket:
+    """A socket bound to (host, port), port 0 picking a free one; a one-line error when the
+    address cannot be had."""
+    try:
+        family, kind, proto, _, address = socket.getaddrinfo(
+            host, port, type=socket.SOCK_STREAM)[0]
+        sock = socket.socket(family, kind, proto)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(address)
+    except OSError as exc:
+        raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from exc
+    return sock
+
+
+def is_loopback(host: str) -> bool:
+    """Whether every address `host` names is on this machine only (127.x, ::1)."""
+    try:
+        infos = socket.getaddrinfo(host, None)
+    except OSError:
+        return False
+    return all(ipaddress.ip_address(info[4][0].split("%")[0]).is_loopback for info in infos)
+
+
+def _startup(args: argparse.Namespace) -> dict[str, bytes]:
+    """The bytes of the image (and mask) named on the command line, for the page to open."""
+    files = {}
+    for name, path in (("image", args.image), ("mask", args.mask)):
+        if path is not None:
+            if not path.is_file():
+                raise FileNotFoundError(f"{name} {path} does not exist")
+            files[name] = path.read_bytes()
+    if "mask" in files and "image" not in files:
+        raise ValueError("--mask needs an IMAGE")
+    return files
+
+
+def _edit(args: argparse.Namespace) -> int:
+    import uvicorn  # the web server is needed only here
+
+    if args.max_upload_mb <= 0:
+        raise ValueError("--max-upload-mb must be positive")
+    startup = _startup(args)
+    pipeline = model_pipeline(args)
+    sock = listening_socket(args.host, args.port)
+    host, port = sock.getsockname()[:2]
+    shown = f"[{host}]" if ":" in host else host
+    if not is_loopback(args.host):
+        print(f"warning: listening on {args.host}, not only this machine: the page has no "
+              "login, so anyone who can reach this address can use it", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="popout-edit-") as folder:
+        store = SessionStore(pipeline, Path(folder))
+        app = build_app(store, int(args.max_upload_mb * MEGABYTE), startup)
+        print(f"popout edit: open http://{shown}:{port}/ (uploads in {folder}, removed at "
+              "exit; Ctrl-C stops)", flush=True)
+        server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
+        server.run(sockets=[sock])
+    return 0
+
+
+def add_edit(commands: argparse._SubParsersAction) -> None:
+    """Register `edit`."""
+    parser = commands.add_parser(
+        "edit", help="a local web page to deform an image interactively",
+        description="Serve a page on this machine where you open an image, click handles on "
+        "the object and drag them (shift-drag or the wheel: depth) while the deformed image "
+        "follows; the reconstruction and weights are those of `popout deform-image` with the "
+        "same flags, and the page exports the PNG, the GIF and the handles and targets files "
+        "that reproduce it with deform-image. The HTTP API is in the README.")
+    parser.add_argument("image", type=Path, nargs="?", default=None,
+                        help="image to open first (PNG; RGBA, RGB with --mask, or RGB: the "
+                        "page then proposes a mask)")
+    parser.add_argument("--mask", type=Path, default=None,
+                        help="the object's mask of IMAGE (white on black)")
+    parser.add_argument("--port", type=int, default=8000,
+                        help="port to listen on (default 8000; 0: any free port)")
+    parser.add_argument("--host", default="127.0.0.1",
+                        help="address to listen on (default 127.0.0.1, this machine only; "
+                        "the page has no login, so another address warns)")
+    parser.add_argument("--max-upload-mb", type=float, default=DEFAULT_MAX_UPLOAD_MB,
+                        help=f"largest request body in MB (default {DEFAULT_MAX_UPLOAD_MB})")
+    add_model_options(parser)
+    add_reconstruction_options(parser)
+    add_run_options(parser, quiet=False)
+    parser.set_defaults(func=_edit)
