@@ -111,9 +111,11 @@ async def read_form(request: Request, limit: int, names: tuple[str, ...]) -> dic
 
 
 def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB * MEGABYTE,
-              startup: dict[str, bytes] | None = None) -> Starlette:
+              startup: dict[str, bytes] | None = None,
+              flags: list[str] | None = None) -> Starlette:
     """The app over a session store; `startup` holds the image (and mask) given on the
-    command line, which the page opens first."""
+    command line, which the page opens first; `flags` are the deform-image flags that
+    reproduce the server's settings, which the page shows with its exports."""
     files = static_files()
     startup = startup or {}
 
@@ -127,7 +129,8 @@ def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB
         return Response(files[name][0], media_type=files[name][1])
 
     async def startup_files(request: Request) -> Response:
-        return JSONResponse({name: name in startup for name in ("image", "mask")})
+        return JSONResponse({"image": "image" in startup, "mask": "mask" in startup,
+                             "flags": flags or []})
 
     async def startup_file(request: Request) -> Response:
         name = request.path_params["name"]

@@ -87,6 +87,16 @@ def _startup(args: argparse.Namespace) -> dict[str, bytes]:
     return files
 
 
+def reproduce_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[str]:
+    """The deform-image flags of every shared setting that is not at its default."""
+    flags = []
+    for name in ("recon", "checkpoint", "resolution", "tet_quality", "eps", "bbw_tol"):
+        value = getattr(args, name)
+        if value != parser.get_default(name):
+            flags += [f"--{name.replace('_', '-')}", str(value)]
+    return flags
+
+
 def _edit(args: argparse.Namespace) -> int:
     import uvicorn  # the web server is needed only here
 
@@ -102,7 +112,8 @@ def _edit(args: argparse.Namespace) -> int:
               "login, so anyone who can reach this address can use it", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="popout-edit-") as folder:
         store = SessionStore(pipeline, Path(folder))
-        app = build_app(store, int(args.max_upload_mb * MEGABYTE), startup)
+        app = build_app(store, int(args.max_upload_mb * MEGABYTE), startup,
+                        reproduce_flags(args, args.parser))
         print(f"popout edit: open http://{shown}:{port}/ (uploads in {folder}, removed at "
               "exit; Ctrl-C stops)", flush=True)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
@@ -134,4 +145,4 @@ def add_edit(commands: argparse._SubParsersAction) -> None:
     add_model_options(parser)
     add_reconstruction_options(parser)
     add_run_options(parser, quiet=False)
-    parser.set_defaults(func=_edit)
+    parser.set_defaults(func=_edit, parser=parser)
