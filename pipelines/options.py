@@ -73,3 +73,14 @@ def add_reconstruction_options(parser: argparse.ArgumentParser, tets: bool = Tru
                             "supervise --quality`: use the one the Laplacian network was "
                             f"trained on (default: {SHIPPED_TET_QUALITY}, the shipped "
                             "network's)")
+
+
+def add_tet_cache_option(parser: argparse.ArgumentParser) -> None:
+    """--tet-cache: where fTetWild's meshes of reconstructed surfaces are kept by content hash.
+    fTetWild is not deterministic, so two commands give the same image for the same input only
+    when they share this folder (`popout edit` and the deform-image run that reproduces it)."""
+    parser.add_argument("--tet-cache", type=Path, default=None,
+                        help="folder where fTetWild's meshes of reconstructed surfaces are kept "
+                        "by content hash (fTetWild is not deterministic: commands that share "
+                        "this folder give the same image for the same input; default: none "
+                        "kept)")

@@ -30,6 +30,7 @@ from pipelines.options import (
     add_reconstruction_options,
     add_render_inputs,
     add_run_options,
+    add_tet_cache_option,
     solver_settings,
 )
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct, texture
@@ -54,7 +55,7 @@ def _deform_image(args: argparse.Namespace) -> int:
         solver = partial(learned_solver, model=model, inference=inference_settings(checkpoint),
                          settings=settings)
     else:
-        solver = partial(marching_cubes_solver, settings=settings)
+        solver = partial(marching_cubes_solver, settings=settings, cache_dir=args.tet_cache)
     recon_model = load_reconstructor(recon_path)
     # leave=False: the bar clears itself, so an error stays one line.
     bar = tqdm(total=4 + frames, desc="deform-image", unit="stage", disable=args.quiet,
@@ -62,7 +63,8 @@ def _deform_image(args: argparse.Namespace) -> int:
     try:
         start = time.perf_counter()
         recon = reconstruct(picture.image, picture.reconstructor_mask, recon_model,
-                            resolution=args.resolution, tet_quality=args.tet_quality)
+                            resolution=args.resolution, tet_quality=args.tet_quality,
+                            tet_cache=args.tet_cache)
         reconstructed = time.perf_counter() - start
         bar.set_postfix_str("reconstruct")
         bar.update()
@@ -118,6 +120,7 @@ def add_deform_image(commands: argparse._SubParsersAction) -> None:
                         "points (default); marching_cubes: on the reconstruction's own surface, "
                         "tetrahedralized (fTetWild) with libigl's cotangent Laplacian")
     add_reconstruction_options(parser)
+    add_tet_cache_option(parser)
     add_run_options(parser)
     parser.set_defaults(func=_deform_image)
 

@@ -183,17 +183,19 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
     return mesh, camera, binary, box
 
 
-def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast") -> np.ndarray:
+def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast",
+                 cache_dir: Path | None = None) -> np.ndarray:
     """fTetWild's vertices (n, 3) of a surface with a `datagen supervise` preset, computed on
     the unit-sphere-normalized surface as supervision does, in the surface's frame; a failure
-    is a ValueError."""
+    is a ValueError. fTetWild is not deterministic: with `cache_dir` the result is kept there
+    by the surface's content hash, so later calls on the same surface get the same points."""
     if quality not in PRESETS:
         raise ValueError(f"unknown tet quality {quality!r}; choose one of {sorted(PRESETS)}")
     normalized, center, scale = to_unit_sphere(mesh.vertices)
     with tempfile.TemporaryDirectory(prefix="popout-tets-") as scratch:
         try:
             tets = tetrahedralize(normalized, np.asarray(mesh.faces, dtype=np.int64),
-                                  PRESETS[quality], Path(scratch))
+                                  PRESETS[quality], Path(cache_dir or scratch))
         except InputError as exc:
             raise ValueError(f"fTetWild failed on the reconstructed surface: {exc}") from exc
     return tets.vertices * scale + center
@@ -211,10 +213,12 @@ def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.nda
 
 
 def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: ReconModel, *,
-                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
+                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY,
+                tet_cache: Path | None = None) -> Reconstruction:
     """Reconstruct the object of an (H, W, 3|4) uint8 image (the alpha channel or `mask` is
-    the object): surface, tet-vertex point cloud with colours, camera and mask."""
+    the object): surface, tet-vertex point cloud with colours, camera and mask. `tet_cache`:
+    see `tet_vertices`."""
     mesh, camera, binary, box = reconstruct_surface(image, mask, model, resolution=resolution)
-    points = tet_vertices(mesh, tet_quality)
+    points = tet_vertices(mesh, tet_quality, tet_cache)
     colors = texture(model, image, camera, points, mask=mask)
     return Reconstruction(mesh, points, colors, camera, binary, box)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import signal
 import socket
 import sys
 import tempfile
@@ -22,15 +23,17 @@ from pipelines.options import (
     add_model_options,
     add_reconstruction_options,
     add_run_options,
+    add_tet_cache_option,
     solver_settings,
 )
 from pipelines.reconstruction.reconstruct import Reconstruction, load_reconstructor, reconstruct
 from pipelines.shipped_models import require_model
 
 
-def model_pipeline(args: argparse.Namespace) -> Pipeline:
+def model_pipeline(args: argparse.Namespace, tet_cache: Path) -> Pipeline:
     """The pipeline of `popout deform-image` with the same flags: the reconstructor, its
-    texture for hidden surfaces, and the learned and marching-cubes solvers."""
+    texture for hidden surfaces, and the learned and marching-cubes solvers, fTetWild's
+    meshes kept in `tet_cache`."""
     recon_model = load_reconstructor(require_model(args.recon, "reconstructor"))
     checkpoint = require_model(args.checkpoint, "Laplacian network")
     model, _ = load_model(checkpoint, args.device)
@@ -38,7 +41,8 @@ def model_pipeline(args: argparse.Namespace) -> Pipeline:
 
     def rebuild(picture: Picture) -> Reconstruction:
         return reconstruct(picture.image, picture.reconstructor_mask, recon_model,
-                           resolution=args.resolution, tet_quality=args.tet_quality)
+                           resolution=args.resolution, tet_quality=args.tet_quality,
+                           tet_cache=tet_cache)
 
     def hidden(picture: Picture, recon: Reconstruction) -> HiddenColours:
         return texture_sampler(recon_model, picture.image, recon.camera,
@@ -47,7 +51,7 @@ def model_pipeline(args: argparse.Namespace) -> Pipeline:
     return Pipeline(rebuild, hidden, {
         LEARNED: partial(learned_solver, model=model, inference=inference_settings(checkpoint),
                          settings=settings),
-        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings),
+        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings, cache_dir=tet_cache),
     })
 
 
@@ -90,7 +94,8 @@ def _startup(args: argparse.Namespace) -> dict[str, bytes]:
 def reproduce_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -> list[str]:
     """The deform-image flags of every shared setting that is not at its default."""
     flags = []
-    for name in ("recon", "checkpoint", "resolution", "tet_quality", "eps", "bbw_tol"):
+    for name in ("recon", "checkpoint", "resolution", "tet_quality", "tet_cache", "eps",
+                 "bbw_tol"):
         value = getattr(args, name)
         if value != parser.get_default(name):
             flags += [f"--{name.replace('_', '-')}", str(value)]
@@ -103,7 +108,6 @@ def _edit(args: argparse.Namespace) -> int:
     if args.max_upload_mb <= 0:
         raise ValueError("--max-upload-mb must be positive")
     startup = _startup(args)
-    pipeline = model_pipeline(args)
     sock = listening_socket(args.host, args.port)
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
@@ -111,14 +115,24 @@ def _edit(args: argparse.Namespace) -> int:
         print(f"warning: listening on {args.host}, not only this machine: the page has no "
               "login, so anyone who can reach this address can use it", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="popout-edit-") as folder:
-        store = SessionStore(pipeline, Path(folder))
+        pipeline = model_pipeline(args, args.tet_cache or Path(folder) / "tets")
+        store = SessionStore(pipeline, Path(folder) / "uploads")
         app = build_app(store, int(args.max_upload_mb * MEGABYTE), startup,
                         reproduce_flags(args, args.parser))
         print(f"popout edit: open http://{shown}:{port}/ (uploads in {folder}, removed at "
               "exit; Ctrl-C stops)", flush=True)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
+        # uvicorn stops gracefully on SIGINT and SIGTERM and then raises the signal again; as
+        # SystemExit it unwinds through this block, so the folder is removed either way.
+        for stop in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(stop, _exit)
         server.run(sockets=[sock])
     return 0
+
+
+def _exit(signum: int, frame: object) -> None:
+    """Exit cleanly on a stop signal (see `_edit`)."""
+    raise SystemExit(0)
 
 
 def add_edit(commands: argparse._SubParsersAction) -> None:
@@ -144,5 +158,6 @@ def add_edit(commands: argparse._SubParsersAction) -> None:
                         help=f"largest request body in MB (default {DEFAULT_MAX_UPLOAD_MB})")
     add_model_options(parser)
     add_reconstruction_options(parser)
+    add_tet_cache_option(parser)
     add_run_options(parser, quiet=False)
     parser.set_defaults(func=_edit, parser=parser)

@@ -98,7 +98,8 @@ def test_both_weight_sources_the_motion_and_the_3d_view(server: Server,
     height, width = scene.picture.mask.shape
     frames = {}
     for source in ("learned", "marching_cubes"):
-        answer = client.post(f"/api/images/{image_id}/deform", json=_pose(scene, (0, -6), source, slice(0, 1)))
+        pose = _pose(scene, (0, -6), source, slice(0, 1))
+        answer = client.post(f"/api/images/{image_id}/deform", json=pose)
         assert answer.status_code == 200, answer.text
         frames[source] = decode(answer.content)
         assert frames[source].shape == (height, width, 4)
