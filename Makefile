@@ -5,7 +5,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 STAMP := $(VENV)/.installed
-APT_PACKAGES := libosmesa6 libllvm19 libusb-1.0-0 libegl1 libegl-mesa0 libgl1
+# chromium: the browser test of `popout edit` (Playwright drives Debian's build).
+APT_PACKAGES := libosmesa6 libllvm19 libusb-1.0-0 libegl1 libegl-mesa0 libgl1 chromium
 DEMO_DIR ?= demo-data
 
 export ANNY_CACHE_DIR := $(CURDIR)/.cache/anny

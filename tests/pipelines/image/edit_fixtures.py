@@ -59,3 +59,16 @@ def wait_ready(client: TestClient, token: str, marching: bool = False,
         assert status["status"] != "failed", status
         time.sleep(0.05)
     raise AssertionError(f"image {token} not ready after {timeout} s")
+
+
+def object_on_background(size: int = 200, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A reddish ellipse with a hole-free blotchy texture on a noisy blue-grey background."""
+    rng = np.random.default_rng(seed)
+    rows, columns = np.mgrid[:size, :size]
+    inside = ((columns - 0.55 * size) / (0.25 * size)) ** 2 + (
+        (rows - 0.45 * size) / (0.33 * size)) ** 2 < 1
+    background = np.array([90, 110, 140]) + rng.normal(0, 12, (size, size, 3))
+    foreground = np.array([200, 80, 50]) + 30 * np.sin(columns / 7.0)[..., None] + rng.normal(
+        0, 8, (size, size, 3))
+    image = np.where(inside[..., None], foreground, background)
+    return np.clip(image, 0, 255).astype(np.uint8), inside

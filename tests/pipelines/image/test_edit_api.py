@@ -21,7 +21,14 @@ from pipelines.image.pixel_handles import PixelHandles
 from pipelines.image.weights import learned_solver
 from pipelines.inference.predict import inference_settings, load_model
 from tests.pipelines.image.conftest import Scene
-from tests.pipelines.image.edit_fixtures import SETTINGS, decode, png, scene_pipeline, wait_ready
+from tests.pipelines.image.edit_fixtures import (
+    SETTINGS,
+    decode,
+    object_on_background,
+    png,
+    scene_pipeline,
+    wait_ready,
+)
 
 
 @dataclass(frozen=True)
@@ -183,3 +190,11 @@ def test_sessions_are_isolated_and_uploads_stay_in_the_folder(
     assert sorted(p.name for p in (folder / other).iterdir()) == ["image"]
     assert {p.parent for p in folder.rglob("*") if p.is_file()} <= {
         folder / image_id, folder / other}
+
+
+def test_an_automatic_mask_for_an_image_without_alpha(server: Server) -> None:
+    image, truth = object_on_background()
+    answer = server.client.post("/api/masks", files={"image": ("photo.png", png(image))})
+    assert answer.status_code == 200 and answer.headers["content-type"] == "image/png"
+    mask = decode(answer.content) > 127
+    assert (mask & truth).sum() / (mask | truth).sum() > 0.95
