@@ -56,3 +56,4 @@ bench: setup
 	$(PY) tests/benchmarks/bench_encoder.py
 	$(PY) tests/benchmarks/bench_engines.py
 	$(PY) tests/benchmarks/bench_image.py
+	$(PY) tests/benchmarks/bench_edit.py

@@ -9,11 +9,11 @@ the upload limit. Poses and solves run in worker threads, so a drag never blocks
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from PIL import Image
@@ -50,7 +50,7 @@ def static_files() -> dict[str, tuple[bytes, str]]:
     root = resources.files("pipelines.image.edit") / "static"
     files: dict[str, tuple[bytes, str]] = {}
 
-    def walk(folder: Any, prefix: str) -> None:
+    def walk(folder: Traversable, prefix: str) -> None:
         for entry in folder.iterdir():
             if entry.is_dir():
                 walk(entry, f"{prefix}{entry.name}/")
@@ -110,36 +110,40 @@ async def read_form(request: Request, limit: int, names: tuple[str, ...]) -> dic
     return files
 
 
-def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB * MEGABYTE,
-              startup: dict[str, bytes] | None = None,
-              flags: list[str] | None = None) -> Starlette:
-    """The app over a session store; `startup` holds the image (and mask) given on the
-    command line, which the page opens first; `flags` are the deform-image flags that
-    reproduce the server's settings, which the page shows with its exports."""
-    files = static_files()
-    startup = startup or {}
+class Endpoints:
+    """The routes' handlers over one session store; `startup` holds the image (and mask) given
+    on the command line, which the page opens first; `flags` are the deform-image flags that
+    match the server's settings, which the page shows with its exports."""
 
-    async def page(request: Request) -> Response:
-        return Response(files["index.html"][0], media_type=files["index.html"][1])
+    def __init__(self, store: SessionStore, max_upload_bytes: int,
+                 startup: dict[str, bytes], flags: list[str]) -> None:
+        self.store, self.limit = store, max_upload_bytes
+        self.startup, self.flags = startup, flags
+        self.files = static_files()
 
-    async def static(request: Request) -> Response:
+    async def page(self, request: Request) -> Response:
+        content, media_type = self.files["index.html"]
+        return Response(content, media_type=media_type)
+
+    async def static(self, request: Request) -> Response:
         name = request.path_params["name"]
-        if name not in files:
+        if name not in self.files:
             raise RequestError(404, f"no static file {name!r}")
-        return Response(files[name][0], media_type=files[name][1])
+        content, media_type = self.files[name]
+        return Response(content, media_type=media_type)
 
-    async def startup_files(request: Request) -> Response:
-        return JSONResponse({"image": "image" in startup, "mask": "mask" in startup,
-                             "flags": flags or []})
+    async def startup_files(self, request: Request) -> Response:
+        return JSONResponse({"image": "image" in self.startup, "mask": "mask" in self.startup,
+                             "flags": self.flags})
 
-    async def startup_file(request: Request) -> Response:
+    async def startup_file(self, request: Request) -> Response:
         name = request.path_params["name"]
-        if name not in startup:
+        if name not in self.startup:
             raise RequestError(404, f"no {name} was given on the command line")
-        return Response(startup[name], media_type="application/octet-stream")
+        return Response(self.startup[name], media_type="application/octet-stream")
 
-    async def masks(request: Request) -> Response:
-        image = (await read_form(request, max_upload_bytes, ("image",)))["image"]
+    async def masks(self, request: Request) -> Response:
+        image = (await read_form(request, self.limit, ("image",)))["image"]
         rgb = await run_in_threadpool(decode_rgb, image)
         try:
             mask = await run_in_threadpool(grabcut_mask, rgb)
@@ -148,77 +152,88 @@ def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB
         return Response(png_bytes(np.where(mask, 255, 0).astype(np.uint8)),
                         media_type="image/png")
 
-    async def create(request: Request) -> Response:
-        parts = await read_form(request, max_upload_bytes, ("image", "mask"))
+    async def create(self, request: Request) -> Response:
+        parts = await read_form(request, self.limit, ("image", "mask"))
         width, height = image_size(parts["image"], "image")
-        session = await run_in_threadpool(
-            store.create, lambda folder: store_picture(folder, parts["image"], parts.get("mask")))
+        session = await run_in_threadpool(self.store.create, lambda folder: store_picture(
+            folder, parts["image"], parts.get("mask")))
         return JSONResponse({"id": session.id, "width": width, "height": height},
                             status_code=201)
 
-    async def status(request: Request) -> Response:
-        return JSONResponse(store.get(request.path_params["id"]).describe())
+    async def status(self, request: Request) -> Response:
+        return JSONResponse(self.store.get(request.path_params["id"]).describe())
 
-    def posing(work: Callable[[Session, PoseRequest, str], Response], media_type: str,
-               **options: bool) -> Callable:
-        async def endpoint(request: Request) -> Response:
-            session = store.get(request.path_params["id"])
-            pose = pose_request(await read_body(request, max_upload_bytes), session.size,
-                                **options)
-            return await run_in_threadpool(work, session, pose, media_type)
-        return endpoint
+    async def deform(self, request: Request) -> Response:
+        session, pose = await self._pose(request)
+        frame = await run_in_threadpool(session.pose, pose)
+        return Response(await run_in_threadpool(png_bytes, frame, FAST_PNG),
+                        media_type="image/png")
 
-    def deform(session: Session, pose: PoseRequest, media_type: str) -> Response:
-        return Response(png_bytes(session.pose(pose), FAST_PNG), media_type=media_type)
+    async def motion(self, request: Request) -> Response:
+        session, pose = await self._pose(request, motion=True)
+        frames = await run_in_threadpool(session.motion, pose)
+        return Response(await run_in_threadpool(gif_bytes, frames), media_type="image/gif")
 
-    def motion(session: Session, pose: PoseRequest, media_type: str) -> Response:
-        return Response(gif_bytes(session.motion(pose)), media_type=media_type)
-
-    def weights(session: Session, pose: PoseRequest, media_type: str) -> Response:
-        _, rig = session.rig(pose)
+    async def weights(self, request: Request) -> Response:
+        session, pose = await self._pose(request, targets=False)
+        _, rig = await run_in_threadpool(session.rig, pose)
         return JSONResponse({"indices": rig.indices.tolist(),
                              "weights": np.round(rig.weights, 4).tolist()})
 
-    async def points(request: Request) -> Response:
-        session = store.get(request.path_params["id"])
-        return JSONResponse(await run_in_threadpool(_points_json, session.ready()[0]))
+    async def points(self, request: Request) -> Response:
+        rest, _ = self.store.get(request.path_params["id"]).ready()
+        return JSONResponse(await run_in_threadpool(_points_json, rest))
 
-    async def request_error(request: Request, exc: Exception) -> Response:
-        assert isinstance(exc, RequestError)
-        return JSONResponse({"error": exc.message}, status_code=exc.status)
+    async def _pose(self, request: Request, **options: bool) -> tuple[Session, PoseRequest]:
+        session = self.store.get(request.path_params["id"])
+        body = await read_body(request, self.limit)
+        return session, pose_request(body, session.size, **options)
 
-    async def http_error(request: Request, exc: Exception) -> Response:
-        assert isinstance(exc, HTTPException)
-        return JSONResponse({"error": " ".join(str(exc.detail).split())},
-                            status_code=exc.status_code)
 
-    async def server_error(request: Request, exc: Exception) -> Response:
-        return JSONResponse({"error": f"internal error: {type(exc).__name__}: "
-                             + " ".join(str(exc).split())}, status_code=500)
+async def _request_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, RequestError)
+    return JSONResponse({"error": exc.message}, status_code=exc.status)
+
+
+async def _http_error(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, HTTPException)
+    return JSONResponse({"error": " ".join(str(exc.detail).split())},
+                        status_code=exc.status_code)
+
+
+async def _server_error(request: Request, exc: Exception) -> Response:
+    """Still one JSON line, never a traceback (a bug, not a bad request)."""
+    return JSONResponse({"error": f"internal error: {type(exc).__name__}: "
+                         + " ".join(str(exc).split())}, status_code=500)
+
+
+def build_app(store: SessionStore, max_upload_bytes: int = DEFAULT_MAX_UPLOAD_MB * MEGABYTE,
+              startup: dict[str, bytes] | None = None,
+              flags: list[str] | None = None) -> Starlette:
+    """The app over a session store (see `Endpoints`); closing it closes the store."""
+    api = Endpoints(store, max_upload_bytes, startup or {}, flags or [])
 
     @asynccontextmanager
-    async def lifespan(app: Starlette):  # noqa: ANN202 (an async context manager)
+    async def lifespan(app: Starlette) -> AsyncIterator[None]:
         yield
         store.close()
 
+    post = ["POST"]
     routes = [
-        Route("/", page),
-        Route("/static/{name:path}", static),
-        Route("/api/startup", startup_files),
-        Route("/api/startup/{name}", startup_file),
-        Route("/api/masks", masks, methods=["POST"]),
-        Route("/api/images", create, methods=["POST"]),
-        Route("/api/images/{id}", status),
-        Route("/api/images/{id}/deform", posing(deform, "image/png"), methods=["POST"]),
-        Route("/api/images/{id}/motion", posing(motion, "image/gif", motion=True),
-              methods=["POST"]),
-        Route("/api/images/{id}/weights", posing(weights, "application/json", targets=False),
-              methods=["POST"]),
-        Route("/api/images/{id}/points", points),
+        Route("/", api.page),
+        Route("/static/{name:path}", api.static),
+        Route("/api/startup", api.startup_files),
+        Route("/api/startup/{name}", api.startup_file),
+        Route("/api/masks", api.masks, methods=post),
+        Route("/api/images", api.create, methods=post),
+        Route("/api/images/{id}", api.status),
+        Route("/api/images/{id}/deform", api.deform, methods=post),
+        Route("/api/images/{id}/motion", api.motion, methods=post),
+        Route("/api/images/{id}/weights", api.weights, methods=post),
+        Route("/api/images/{id}/points", api.points),
     ]
-    return Starlette(routes=routes, lifespan=lifespan,
-                     exception_handlers={RequestError: request_error, HTTPException: http_error,
-                                         Exception: server_error})
+    return Starlette(routes=routes, lifespan=lifespan, exception_handlers={
+        RequestError: _request_error, HTTPException: _http_error, Exception: _server_error})
 
 
 def _points_json(rest: Rest) -> dict:
