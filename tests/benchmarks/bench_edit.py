@@ -13,6 +13,7 @@ Issue 22 asks for at most 0.2 s per re-pose at 512^2 and at most 2 s per added h
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -38,6 +39,7 @@ from pipelines.image.edit.cli import listening_socket  # noqa: E402
 from pipelines.image.edit.poses import pose_request  # noqa: E402
 from pipelines.image.edit.sessions import Pipeline, SessionStore  # noqa: E402
 from pipelines.image.edit.texture import texture_sampler  # noqa: E402
+from pipelines.image.render import HiddenColours  # noqa: E402
 from pipelines.image.weights import (  # noqa: E402
     LEARNED,
     MARCHING_CUBES,
@@ -49,6 +51,20 @@ from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct
 from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON  # noqa: E402
 from tests.benchmarks.bench_image import body_picture, handle_pixels  # noqa: E402
 from tests.pipelines.image.edit_fixtures import png  # noqa: E402
+
+
+class TimedColours:
+    """A hidden-colour function that adds up its calls' seconds and points."""
+
+    def __init__(self, colours: HiddenColours) -> None:
+        self.colours, self.seconds, self.points = colours, 0.0, 0
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        start = time.perf_counter()
+        out = self.colours(points)
+        self.seconds += time.perf_counter() - start
+        self.points += len(points)
+        return out
 
 
 def shipped_pipeline(tet_quality: str, tets: Path) -> Pipeline:
@@ -114,6 +130,7 @@ def main() -> None:
                 time.sleep(0.2)
             session = store.get(token)
             rest, _ = session.ready()
+            points = len(rest.recon.points)
             print(f"anny body at {args.size} x {args.size}: ready in "
                   f"{time.perf_counter() - start:.1f} s (reconstruct, learned operator, rest "
                   f"pose); {len(rest.recon.points)} points, {len(rest.faces)} mesh faces")
@@ -138,10 +155,12 @@ def main() -> None:
             body = {"handles": pixels.tolist(), "targets": targets.tolist()}
             pose = pose_request(json.dumps(body).encode(), session.size)
             _, rig = session.rig(pose)
+            hidden = TimedColours(rest.hidden_colours)
+            timed_rest = dataclasses.replace(rest, hidden_colours=hidden)
             draws, encodes = [], []
             for _ in range(10):
                 start = time.perf_counter()
-                frame = draw_pose(rest, rig, pose.targets)
+                frame = draw_pose(timed_rest, rig, pose.targets)
                 draws.append(time.perf_counter() - start)
                 start = time.perf_counter()
                 png_bytes(frame, FAST_PNG)
@@ -151,8 +170,14 @@ def main() -> None:
         store.close()
     print(f"re-pose of a drag ({args.handles} handles, weights cached), request to PNG over "
           f"HTTP: {summary(reposes)}")
-    print(f"  of which drawing the pose {np.median(draws):.3f} s and the PNG "
-          f"{np.median(encodes):.3f} s (medians)")
+    print(f"  of which drawing the last pose {np.median(draws):.3f} s (the texture branch's "
+          f"colours of its {hidden.points // len(draws)} pixels of surfaces the input hid: "
+          f"{hidden.seconds / len(draws):.3f} s) and its PNG {np.median(encodes):.3f} s "
+          "(medians)")
+    print(f"  add a handle at {points} points: {summary(adding[2:])} from 3 handles on (the "
+          "first solves with workers also start their forkserver)")
+    print(f"load average of this machine: {' '.join(f'{x:.1f}' for x in os.getloadavg())} "
+          f"({os.cpu_count()} cores)")
     print("What the browser waits for: during a drag each pointer move asks for a pose, with "
           "at most one request in flight per view (the latest pose waits, older ones are "
           "dropped), so it waits one re-pose per frame it shows; a click that adds a handle "

@@ -107,10 +107,10 @@ class Session:
                 self.rigs.popitem(last=False)
             return rest, rig
 
-    def pose(self, request: PoseRequest, fraction: float = 1.0) -> np.ndarray:
-        """The image with the request's handles `fraction` of the way to their targets."""
+    def pose(self, request: PoseRequest) -> np.ndarray:
+        """The image with the request's handles at their targets, as deform-image's --out."""
         rest, rig = self.rig(request)
-        return draw_pose(rest, rig, request.targets, fraction)
+        return draw_pose(rest, rig, request.targets)
 
     def motion(self, request: PoseRequest) -> list[np.ndarray]:
         """The frames from rest to the request's targets, as deform-image's --gif."""
