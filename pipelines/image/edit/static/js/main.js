@@ -179,12 +179,18 @@ function rebuildViews() {
   update();
 }
 
-function onPoseError(error, view) {
+// A handle the server finds off the object (the mask, or the reconstruction's surface) is
+// removed, found by its pixel in the pose that failed (another view may have removed it).
+function onPoseError(error, view, pose) {
   const off = /^handle (\d+) at pixel/.exec(error.message);
   if (off) {
-    state.handles.remove(Number(off[1]) - 1);
-    state.drag = null;
-    update();
+    const [u, v] = pose.handles[Number(off[1]) - 1];
+    const index = state.handles.list.findIndex((h) => h.u === u && h.v === v);
+    if (index >= 0) {
+      state.handles.remove(index);
+      state.drag = null;
+      update();
+    }
   }
   say(`${SOURCES[view.source]}: ${error.message}`);
 }

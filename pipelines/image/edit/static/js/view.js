@@ -76,7 +76,7 @@ export class PoseView {
       this.canvas.dataset.shown = JSON.stringify(pose);
       this.draw();
     } catch (error) {
-      this.onError(error, this);
+      this.onError(error, this, pose);
     }
     this.running = null;
     this.next();

@@ -1,5 +1,6 @@
 // The 3D view: the reconstructed points (three.js), coloured by the selected handle's weight
-// from blue (0) to red (1), the handles' points drawn larger; orbit with the mouse.
+// from blue (0) through purple to red (1), the handles' points drawn larger and yellow; orbit
+// with the mouse. Colours are given in sRGB (three.js works in linear light).
 
 import * as THREE from "three";
 import { OrbitControls } from "/static/vendor/three/OrbitControls.js";
@@ -40,13 +41,15 @@ export class PointsView {
   colour(weights, selected) {
     if (!this.points) return;
     const array = this.colours.array;
+    const colour = new THREE.Color();
     this.rest.forEach((rgb, i) => {
       if (weights && selected >= 0) {
         const w = weights.weights[i][selected];
-        array.set([w, 0.15 + 0.3 * (1 - Math.abs(2 * w - 1)), 1 - w], 3 * i);
+        colour.setRGB(0.1 + 0.8 * w, 0.15, 0.85 - 0.75 * w, THREE.SRGBColorSpace);
       } else {
-        array.set(rgb, 3 * i);
+        colour.setRGB(rgb[0], rgb[1], rgb[2], THREE.SRGBColorSpace);
       }
+      array.set([colour.r, colour.g, colour.b], 3 * i);
     });
     this.colours.needsUpdate = true;
     if (this.marks) this.scene.remove(this.marks);
