@@ -7,7 +7,8 @@ request (a new handle set: lift the handles, solve BBW for all of them, then one
         [--tet-quality default] [--seed 0]
 
 Issue 22 asks for at most 0.2 s per re-pose at 512^2 and at most 2 s per added handle at about
-3k points, on 2 cores. The machine may be shared: the figures are wall-clock medians.
+3k points, on 2 cores. The machine may be shared: the figures are wall-clock medians, printed
+with the load average, and the drawing's CPU time says what it costs without contention.
 """
 
 from __future__ import annotations
@@ -157,11 +158,12 @@ def main() -> None:
             _, rig = session.rig(pose)
             hidden = TimedColours(rest.hidden_colours)
             timed_rest = dataclasses.replace(rest, hidden_colours=hidden)
-            draws, encodes = [], []
+            draws, cpu, encodes = [], [], []
             for _ in range(10):
-                start = time.perf_counter()
+                start, start_cpu = time.perf_counter(), time.process_time()
                 frame = draw_pose(timed_rest, rig, pose.targets)
                 draws.append(time.perf_counter() - start)
+                cpu.append(time.process_time() - start_cpu)
                 start = time.perf_counter()
                 png_bytes(frame, FAST_PNG)
                 encodes.append(time.perf_counter() - start)
@@ -173,7 +175,7 @@ def main() -> None:
     print(f"  of which drawing the last pose {np.median(draws):.3f} s (the texture branch's "
           f"colours of its {hidden.points // len(draws)} pixels of surfaces the input hid: "
           f"{hidden.seconds / len(draws):.3f} s) and its PNG {np.median(encodes):.3f} s "
-          "(medians)")
+          f"(medians); the drawing's CPU time, all threads: {np.median(cpu):.3f} s")
     print(f"  add a handle at {points} points: {summary(adding[2:])} from 3 handles on (the "
           "first solves with workers also start their forkserver)")
     print(f"load average of this machine: {' '.join(f'{x:.1f}' for x in os.getloadavg())} "

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import ipaddress
+import os
 import signal
 import socket
 import sys
@@ -56,14 +57,16 @@ def model_pipeline(args: argparse.Namespace, tet_cache: Path) -> Pipeline:
 
 
 def listening_socket(host: str, port: int) -> socket.socket:
-    """A socket bound to (host, port), port 0 picking a free one; a one-line error when the
-    address cannot be had."""
+    """A listening socket on (host, port), port 0 picking a free one; a one-line error when
+    the address cannot be had."""
     try:
         family, kind, proto, _, address = socket.getaddrinfo(
             host, port, type=socket.SOCK_STREAM)[0]
         sock = socket.socket(family, kind, proto)
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         sock.bind(address)
+        # Listening now, so that a client who reads the printed URL first is queued, not refused.
+        sock.listen(socket.SOMAXCONN)
     except OSError as exc:
         raise ValueError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from exc
     return sock
@@ -122,17 +125,19 @@ def _edit(args: argparse.Namespace) -> int:
         print(f"popout edit: open http://{shown}:{port}/ (uploads in {folder}, removed at "
               "exit; Ctrl-C stops)", flush=True)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
-        # uvicorn stops gracefully on SIGINT and SIGTERM and then raises the signal again; as
-        # SystemExit it unwinds through this block, so the folder is removed either way.
+        # uvicorn stops gracefully on SIGINT and SIGTERM, then raises the signal again for the
+        # handler it found: that one ignores it, so this function goes on to clean up.
         for stop in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(stop, _exit)
+            signal.signal(stop, signal.SIG_IGN)
         server.run(sockets=[sock])
+    if store.busy:
+        # A reconstruction is still running in the store's daemon thread, in native code that
+        # interpreter shutdown would abort: the folder is gone, so leave without waiting.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
 
-
-def _exit(signum: int, frame: object) -> None:
-    """Exit cleanly on a stop signal (see `_edit`)."""
-    raise SystemExit(0)
 
 
 def add_edit(commands: argparse._SubParsersAction) -> None:

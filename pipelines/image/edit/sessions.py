@@ -8,12 +8,12 @@ never see each other's handles.
 
 from __future__ import annotations
 
+import queue
 import secrets
 import shutil
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -167,14 +167,17 @@ class Session:
 
 class SessionStore:
     """The sessions of one server, their files under `folder`, and the one background worker
-    that prepares them in upload order (the machine has few cores)."""
+    that prepares them in upload order (the machine has few cores). The worker is a daemon
+    thread: stopping the server does not wait for a reconstruction in progress."""
 
     def __init__(self, pipeline: Pipeline, folder: Path, max_sessions: int = MAX_SESSIONS
                  ) -> None:
         self.pipeline, self.folder, self.max_sessions = pipeline, folder, max_sessions
         self._sessions: OrderedDict[str, Session] = OrderedDict()
         self._lock = threading.Lock()
-        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="popout-prepare")
+        self._queue: queue.SimpleQueue[Session | None] = queue.SimpleQueue()
+        self._closed, self._busy = threading.Event(), threading.Event()
+        threading.Thread(target=self._work, name="popout-prepare", daemon=True).start()
 
     def create(self, store: Callable[[Path], Picture]) -> Session:
         """A new session whose picture `store` writes into the session's own folder; its
@@ -192,7 +195,7 @@ class SessionStore:
             while len(self._sessions) > self.max_sessions:
                 _, old = self._sessions.popitem(last=False)
                 shutil.rmtree(old.folder, ignore_errors=True)
-        self._worker.submit(session.prepare, self.pipeline)
+        self._queue.put(session)
         return session
 
     def get(self, token: str) -> Session:
@@ -205,8 +208,20 @@ class SessionStore:
         return session
 
     def close(self) -> None:
-        """Stop preparing: queued sessions are dropped, the running one is waited for."""
-        self._worker.shutdown(wait=True, cancel_futures=True)
+        """Stop preparing: sessions still queued are not prepared."""
+        self._closed.set()
+        self._queue.put(None)
+
+    @property
+    def busy(self) -> bool:
+        """Whether a session is being prepared right now."""
+        return self._busy.is_set()
+
+    def _work(self) -> None:
+        while (session := self._queue.get()) is not None and not self._closed.is_set():
+            self._busy.set()
+            session.prepare(self.pipeline)
+            self._busy.clear()
 
 
 def _on(mask: np.ndarray, pixel: np.ndarray) -> bool:

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from pipelines.image.image_io import Picture
 from tests.conftest import REPO
 from tests.fixtures.meshes import capsule_union
 from tests.fixtures.scenes import render, side_camera
@@ -63,42 +64,62 @@ def _env() -> dict[str, str]:
             os.environ.get("PYOPENGL_PLATFORM", "egl")}
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    """`popout edit --port 0` with the shipped models, and the RGBA render it will edit."""
-    folder = tmp_path_factory.mktemp("browser")
-    mesh = capsule_union()
-    picture = render(mesh.vertices, mesh.faces, albedo(mesh.vertices),
-                     side_camera(mesh, SIZE, AXIS))
-    image = folder / "cross.png"
-    Image.fromarray(picture.image).save(image)
+def _start(folder: Path, image: Path, given: bool = False) -> Server:
+    """`popout edit --port 0` with the shipped models, its fTetWild meshes in `folder` (with
+    `given`, `image` is the command's IMAGE, which the page opens by itself)."""
     tet_cache = folder / "tets"
-    process = subprocess.Popen(_popout("edit", "--port", "0", "--tet-cache", str(tet_cache),
-                                       *SETTINGS), cwd=REPO, env=_env(),
+    process = subprocess.Popen(_popout("edit", *([str(image)] if given else []), "--port", "0",
+                                       "--tet-cache", str(tet_cache), *SETTINGS),
+                               cwd=REPO, env=_env(),
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     line = process.stdout.readline()
     found = re.search(r"open (http://127\.0\.0\.1:\d+/) \(uploads in (\S+),", line)
     if found is None:
         process.kill()
         raise AssertionError(f"popout edit printed {line!r}{process.stdout.read()}")
-    yield Server(found[1], process, Path(found[2]), image, tet_cache)
-    if process.poll() is None:
-        process.kill()
+    return Server(found[1], process, Path(found[2]), image, tet_cache)
 
 
 @pytest.fixture(scope="module")
-def page(server: Server, tmp_path_factory: pytest.TempPathFactory) -> Iterator:
-    """A Chromium page (fresh profile) on the server's URL."""
+def picture(tmp_path_factory: pytest.TempPathFactory) -> Picture:
+    """The capsule cross rendered at SIZE x SIZE (RGBA: its alpha is the object)."""
+    mesh = capsule_union()
+    return render(mesh.vertices, mesh.faces, albedo(mesh.vertices),
+                  side_camera(mesh, SIZE, AXIS))
+
+
+@pytest.fixture(scope="module")
+def server(picture: Picture, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """The server, and the RGBA render it will edit."""
+    folder = tmp_path_factory.mktemp("browser")
+    image = folder / "cross.png"
+    Image.fromarray(picture.image).save(image)
+    server = _start(folder, image)
+    yield server
+    if server.process.poll() is None:
+        server.process.kill()
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory: pytest.TempPathFactory) -> Iterator:
+    """Chromium with a fresh profile."""
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as playwright:
         context = playwright.chromium.launch_persistent_context(
             str(tmp_path_factory.mktemp("profile")), executable_path=CHROMIUM, headless=True,
             args=FLAGS, accept_downloads=True, viewport={"width": 1400, "height": 1000})
-        page = context.new_page()
-        page.goto(server.url)
-        yield page
+        yield context
         context.close()
+
+
+@pytest.fixture(scope="module")
+def page(server: Server, browser) -> Iterator:  # noqa: ANN001 (a Playwright context)
+    """A page on the server's URL."""
+    page = browser.new_page()
+    page.goto(server.url)
+    yield page
+    page.close()
 
 
 def _canvas(page, source: str = "learned") -> np.ndarray:  # noqa: ANN001 (a Playwright page)
@@ -188,6 +209,51 @@ def test_edit_an_image_in_the_browser(server: Server, page, tmp_path: Path) -> N
                           cwd=REPO, env=_env(), capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert np.array_equal(np.asarray(Image.open(again)), ours)
+
+
+def test_an_image_without_alpha_gets_a_mask_to_correct(picture: Picture, browser,  # noqa: ANN001
+                                                        tmp_path: Path) -> None:
+    """The RGB render on a grey background, given on the command line: GrabCut's mask is
+    proposed, the brush paints it, and "reconstruct" uploads the image with the corrected
+    mask."""
+    rgb = np.where(picture.mask[..., None], picture.rgb, 128).astype(np.uint8)
+    image = tmp_path / "photo.png"
+    Image.fromarray(rgb).save(image)
+    server = _start(tmp_path, image, given=True)
+    try:
+        page = browser.new_page()
+        page.goto(server.url)
+        page.wait_for_selector('body[data-state="masking"] #mask-step:not([hidden])',
+                               timeout=60_000)
+        proposed = _mask_canvas(page)
+        box = page.locator("#mask-canvas").bounding_box()
+        page.mouse.move(box["x"] + 4, box["y"] + 4)
+        page.mouse.down()
+        page.mouse.move(box["x"] + 40, box["y"] + 4, steps=5)
+        page.mouse.up()
+        painted = _mask_canvas(page)
+        assert np.abs(painted.astype(int) - proposed.astype(int)).max(axis=2)[:8, :8].any()
+        page.click("#mask-accept")
+        page.wait_for_selector('body[data-state="reconstructing"] #progress:not([hidden])',
+                               timeout=60_000)
+        stored = next(server.uploads.glob("uploads/*/mask"))
+        mask = np.asarray(Image.open(stored).convert("L")) > 127
+        truth = picture.mask
+        assert mask[:2, :8].all() and (mask & truth).sum() / truth.sum() > 0.9
+        page.close()
+    finally:
+        server.process.send_signal(signal.SIGTERM)
+        assert server.process.wait(timeout=60) == 0
+
+
+def _mask_canvas(page) -> np.ndarray:  # noqa: ANN001
+    """The mask step's canvas (image with the red mask tint), RGB."""
+    data = page.evaluate("""() => {
+        const canvas = document.getElementById("mask-canvas");
+        const pixels = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height);
+        return {width: canvas.width, height: canvas.height, data: Array.from(pixels.data)};
+    }""")
+    return np.array(data["data"], np.uint8).reshape(data["height"], data["width"], 4)[..., :3]
 
 
 def test_stopping_the_server_removes_its_uploads(server: Server) -> None:

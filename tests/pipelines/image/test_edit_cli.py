@@ -61,3 +61,12 @@ def test_serves_the_page_and_the_given_image(tmp_path: Path) -> None:
     finally:
         if process.poll() is None:
             process.kill()
+
+
+def test_another_address_warns_that_the_page_has_no_login(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The missing checkpoint stops the command before it serves (nothing is accepted)."""
+    assert popout(["edit", "--host", "0.0.0.0", "--port", "0",
+                   "--recon", str(tmp_path / "none.pt")]) == 2
+    error = capsys.readouterr().err
+    assert "warning: listening on 0.0.0.0, not only this machine: the page has no login" in error
