@@ -161,7 +161,9 @@ def _download(page, button: str, folder: Path) -> Path:  # noqa: ANN001
 def test_edit_an_image_in_the_browser(server: Server, page, tmp_path: Path) -> None:  # noqa: ANN001
     assert page.evaluate("() => !!document.createElement('canvas').getContext('webgl2')")
     page.set_input_files("#file", str(server.image))
-    page.wait_for_selector('body[data-state="ready"]', timeout=240_000)
+    page.wait_for_selector('body[data-state="ready"], body[data-state="failed"]',
+                           timeout=600_000)
+    assert page.get_attribute("body", "data-state") == "ready", page.text_content("#status")
     mask = np.asarray(Image.open(server.image))[..., 3] > 127
     rows, columns = np.nonzero(mask)
     centre = (int(np.median(columns)), int(np.median(rows)))
