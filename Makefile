@@ -5,7 +5,8 @@ VENV := .venv
 PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 STAMP := $(VENV)/.installed
-APT_PACKAGES := libosmesa6 libllvm19 libusb-1.0-0 libegl1 libegl-mesa0 libgl1
+# chromium: the browser test of `popout edit` (Playwright drives Debian's build).
+APT_PACKAGES := libosmesa6 libllvm19 libusb-1.0-0 libegl1 libegl-mesa0 libgl1 chromium
 DEMO_DIR ?= demo-data
 
 export ANNY_CACHE_DIR := $(CURDIR)/.cache/anny
@@ -56,3 +57,4 @@ bench: setup
 	$(PY) tests/benchmarks/bench_encoder.py
 	$(PY) tests/benchmarks/bench_engines.py
 	$(PY) tests/benchmarks/bench_image.py
+	$(PY) tests/benchmarks/bench_edit.py

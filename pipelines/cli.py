@@ -46,6 +46,8 @@ COMMANDS = {
                                "deform the object in an image as if it were 3D"),
     "image-benchmark": Subcommand("pipelines.image.cli", "add_image_benchmark",
                                   "the paper's Table 3 and the image check on held-out renders"),
+    "edit": Subcommand("pipelines.image.edit.cli", "add_edit",
+                       "a local web page to deform an image interactively"),
 }
 
 

@@ -256,10 +256,13 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
 
 
 def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast",
-                 faces: int | None = DECIMATED_FACES) -> np.ndarray:
+                 faces: int | None = DECIMATED_FACES, cache_dir: Path | None = None
+                 ) -> np.ndarray:
     """fTetWild's vertices (n, 3) of a surface with a `datagen supervise` preset, computed on
     the unit-sphere-normalized surface as supervision does, in the surface's frame, after
-    decimating it to about `faces` triangles (None: as it is); a failure is a ValueError."""
+    decimating it to about `faces` triangles (None: as it is); a failure is a ValueError.
+    fTetWild is not deterministic: with `cache_dir` the result is kept there by the surface's
+    content hash, so later calls on the same surface get the same points."""
     if quality not in PRESETS:
         raise ValueError(f"unknown tet quality {quality!r}; choose one of {sorted(PRESETS)}")
     if faces is not None and len(mesh.faces) > faces:
@@ -268,7 +271,7 @@ def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast",
     with tempfile.TemporaryDirectory(prefix="popout-tets-") as scratch:
         try:
             tets = tetrahedralize(normalized, np.asarray(mesh.faces, dtype=np.int64),
-                                  PRESETS[quality], Path(scratch))
+                                  PRESETS[quality], Path(cache_dir or scratch))
         except InputError as exc:
             raise ValueError(f"fTetWild failed on the reconstructed surface: {exc}") from exc
     return tets.vertices * scale + center
@@ -308,12 +311,13 @@ def texture(model: ReconModel, image: np.ndarray, camera: Camera, points: np.nda
 
 
 def reconstruct(image: np.ndarray, mask: np.ndarray | None, model: Reconstructor, *,
-                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY) -> Reconstruction:
+                resolution: int = 128, tet_quality: str = SHIPPED_TET_QUALITY,
+                tet_cache: Path | None = None) -> Reconstruction:
     """Reconstruct the object of an (H, W, 3|4) uint8 image (the alpha channel or `mask` is
     the object): surface, tet-vertex point cloud with colours, camera, mask and the front
-    depth of every mask pixel."""
+    depth of every mask pixel. `tet_cache`: see `tet_vertices`."""
     surface = reconstruct_surface(image, mask, model, resolution=resolution)
-    points = tet_vertices(surface.mesh, tet_quality)
+    points = tet_vertices(surface.mesh, tet_quality, cache_dir=tet_cache)
     return Reconstruction(surface.mesh, points, surface.colours(points), surface.camera,
                           surface.mask, surface.box,
                           front_depth(surface.mesh, surface.camera, surface.mask),
