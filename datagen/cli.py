@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from datagen.geometry.tetwild import PRESETS, TetParams
+from datagen.jobs.job_flags import JobOptions, add_job_options
 from datagen.jobs.mesh_command import run_mesh_stage
-from datagen.jobs.options import JobOptions, add_job_options
 from datagen.render.cli import OPTIONS as RENDER_OPTIONS
 from datagen.render.cli import add_render_parsers, render_command
 from schemas.engines import Engine, add_engine_options, command_engine

@@ -12,8 +12,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from datagen.jobs.job_flags import add_job_options
 from datagen.jobs.mesh_command import run_mesh_stage
-from datagen.jobs.options import add_job_options
 from datagen.render.backends.base import BACKENDS, RenderSettings
 from datagen.render.camera_sampling import PROJECTION_CHOICES, UP_AXES, CameraRanges
 from datagen.render.layers import LayerSettings

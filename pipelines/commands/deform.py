@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
 from pipelines.deform.bbw import bbw_weights
 from pipelines.deform.blend import deform_affine, deform_points
 from pipelines.deform.handle_files import read_handles, read_targets
 from pipelines.inference.predict import inference_settings, learned_energy, load_model
-from pipelines.options import add_run_options, solver_settings
 from schemas.conventions import to_unit_sphere
 
 

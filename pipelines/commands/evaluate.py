@@ -7,6 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
+from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
 from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.calibration import DEFAULT_THRESHOLDS, calibrate
@@ -30,7 +31,6 @@ from pipelines.evaluation.tables import (
 )
 from pipelines.inference.assemble import RULES
 from pipelines.inference.predict import store_inference_settings
-from pipelines.options import add_run_options, solver_settings
 from schemas.conventions import SPLITS
 from schemas.engines import add_engine_options, engine_from_args
 

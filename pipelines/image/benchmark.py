@@ -40,9 +40,9 @@ from pipelines.deform.handles import farthest_point_handles
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings, WeightSolver
 from pipelines.evaluation.metrics import weight_l1
-from pipelines.image.check import GROUND_TRUTH, ground_truth_weights, image_scores
 from pipelines.image.composite import composite
 from pipelines.image.deformation import draw, prepare_scene
+from pipelines.image.ground_truth import GROUND_TRUTH, ground_truth_weights, image_scores
 from pipelines.image.image_io import Picture
 from pipelines.image.raster import rasterize
 from pipelines.image.render import HiddenColours, carry_weights, point_colours, render_deformed

@@ -11,6 +11,14 @@ from pathlib import Path
 from tqdm import tqdm
 
 from datagen.geometry import PRESETS
+from pipelines.command_flags import (
+    add_model_options,
+    add_reconstruction_options,
+    add_render_inputs,
+    add_run_options,
+    add_tet_cache_option,
+    solver_settings,
+)
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.image.benchmark import TRUTH_QUALITY, BenchmarkSettings, run_benchmark
 from pipelines.image.benchmark_report import write_report
@@ -25,14 +33,6 @@ from pipelines.image.weights import (
     marching_cubes_solver,
 )
 from pipelines.inference.predict import inference_settings, load_model
-from pipelines.options import (
-    add_model_options,
-    add_reconstruction_options,
-    add_render_inputs,
-    add_run_options,
-    add_tet_cache_option,
-    solver_settings,
-)
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct
 from pipelines.shipped_models import require_model
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from pipelines.options import add_model_options, add_reconstruction_options, add_render_inputs
+from pipelines.command_flags import add_model_options, add_reconstruction_options, add_render_inputs
 from pipelines.reconstruction.evaluate import (
     PER_VIEW_COLUMNS,
     VIEW_METRICS,

@@ -42,7 +42,6 @@ from datagen.render.materials import AlbedoRanges, mesh_material  # noqa: E402
 from pipelines.deform.blend import random_smooth_displacements  # noqa: E402
 from pipelines.deform.handles import farthest_point_handles  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
-from pipelines.image.check import image_scores  # noqa: E402
 from pipelines.image.deformation import (  # noqa: E402
     STAGES,
     deform_image,
@@ -50,6 +49,7 @@ from pipelines.image.deformation import (  # noqa: E402
     prepare_pose,
     prepare_scene,
 )
+from pipelines.image.ground_truth import image_scores  # noqa: E402
 from pipelines.image.image_io import Picture, write_png  # noqa: E402
 from pipelines.image.pixel_handles import (  # noqa: E402
     PixelHandles,

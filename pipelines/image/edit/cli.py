@@ -13,18 +13,18 @@ import tempfile
 from functools import partial
 from pathlib import Path
 
-from pipelines.image.edit.app import DEFAULT_MAX_UPLOAD_MB, MEGABYTE, build_app
-from pipelines.image.edit.sessions import Pipeline, SessionStore
-from pipelines.image.image_io import Picture
-from pipelines.image.weights import LEARNED, MARCHING_CUBES, learned_solver, marching_cubes_solver
-from pipelines.inference.predict import inference_settings, load_model
-from pipelines.options import (
+from pipelines.command_flags import (
     add_model_options,
     add_reconstruction_options,
     add_run_options,
     add_tet_cache_option,
     solver_settings,
 )
+from pipelines.image.edit.app import DEFAULT_MAX_UPLOAD_MB, MEGABYTE, build_app
+from pipelines.image.edit.sessions import Pipeline, SessionStore
+from pipelines.image.image_io import Picture
+from pipelines.image.weights import LEARNED, MARCHING_CUBES, learned_solver, marching_cubes_solver
+from pipelines.inference.predict import inference_settings, load_model
 from pipelines.reconstruction.reconstruct import Reconstruction, load_reconstructor, reconstruct
 from pipelines.shipped_models import require_model
 

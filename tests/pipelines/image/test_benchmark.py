@@ -15,7 +15,7 @@ from pipelines.cli import main as popout
 from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.methods import SolverSettings
 from pipelines.image.benchmark import BenchmarkSettings, TruthScene, score_view, summary_rows
-from pipelines.image.check import ground_truth_weights
+from pipelines.image.ground_truth import ground_truth_weights
 from pipelines.image.weights import marching_cubes_solver
 from pipelines.reconstruction.reconstruct import Reconstruction
 from tests.conftest import run_datagen

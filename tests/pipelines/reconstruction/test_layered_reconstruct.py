@@ -11,8 +11,8 @@ import pytest
 
 from datagen.geometry.raycast import peel
 from pipelines.evaluation.methods import SolverSettings
-from pipelines.image.check import image_scores
 from pipelines.image.deformation import deform_image
+from pipelines.image.ground_truth import image_scores
 from pipelines.image.image_io import Picture
 from pipelines.image.pixel_handles import PixelHandles
 from pipelines.image.weights import marching_cubes_solver

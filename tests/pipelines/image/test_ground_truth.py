@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from pipelines.evaluation.methods import SolverSettings
-from pipelines.image.check import image_scores
 from pipelines.image.deformation import deform_image
+from pipelines.image.ground_truth import image_scores
 from pipelines.image.pixel_handles import PixelHandles, handle_displacements, lift_handles
 from pipelines.image.weights import marching_cubes_solver
 from tests.fixtures.scenes import ground_truth_deformation, render
