@@ -88,7 +88,7 @@ def prepare_scene(picture: Picture, recon: Reconstruction) -> Scene:
                         alpha)
     vertices = np.asarray(recon.mesh.vertices, dtype=np.float64)
     hidden = hidden_surface(vertices, np.asarray(recon.mesh.faces, dtype=np.int64),
-                            recon.camera, recon.surface_colours(vertices))
+                            recon.camera, recon.surface_colours(vertices), alpha > 0)
     return Scene(picture, recon, sheet, hidden, inpaint_background(picture.rgb, picture.mask))
 
 

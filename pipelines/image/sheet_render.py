@@ -35,12 +35,19 @@ class HiddenSurface:
 
 
 def hidden_surface(vertices: np.ndarray, faces: np.ndarray, camera: Camera,
-                   colours: np.ndarray) -> HiddenSurface:
-    """The mesh less the triangles that are front-most at some pixel in the rest pose."""
+                   colours: np.ndarray, mask: np.ndarray) -> HiddenSurface:
+    """The mesh less the triangles that are front-most at some pixel in the rest pose, and
+    less those whose centre falls off the object's `mask` (H, W): where the reconstruction
+    reaches past the silhouette the input contradicts it."""
     seen = np.unique(rasterize(vertices, faces, camera).face)
     keep = np.ones(len(faces), dtype=bool)
     keep[seen[seen >= 0]] = False
-    return HiddenSurface(vertices, faces[keep], colours)
+    uv, _ = project(vertices[faces].mean(axis=1), camera)
+    column, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
+    inside = (column >= 0) & (column < mask.shape[1]) & (row >= 0) & (row < mask.shape[0])
+    on = np.zeros(len(faces), dtype=bool)
+    on[inside] = mask[row[inside], column[inside]]
+    return HiddenSurface(vertices, faces[keep & on], colours)
 
 
 def _interpolate(fragments: Fragments, faces: np.ndarray, values: np.ndarray,
