@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from datagen.geometry.cameras import Camera, project
 from pipelines.image.front_sheet import FrontSheet
@@ -22,6 +23,8 @@ from pipelines.image.render import ObjectRender
 # The sheet wins a pixel against the hidden surface unless that is nearer by this many pixel
 # widths (they meet along the silhouette).
 SHEET_MARGIN_PIXELS = 3.0
+# Hidden triangles whose centre is within this many pixels of the object's mask are kept.
+MASK_SLACK = 2
 
 
 @dataclass(frozen=True)
@@ -37,16 +40,18 @@ class HiddenSurface:
 def hidden_surface(vertices: np.ndarray, faces: np.ndarray, camera: Camera,
                    colours: np.ndarray, mask: np.ndarray) -> HiddenSurface:
     """The mesh less the triangles that are front-most at some pixel in the rest pose, and
-    less those whose centre falls off the object's `mask` (H, W): where the reconstruction
-    reaches past the silhouette the input contradicts it."""
+    less those whose centre falls more than MASK_SLACK pixels off the object's `mask` (H, W):
+    where the reconstruction reaches past the silhouette the input contradicts it (the slack
+    keeps the sides of the true silhouette, whose centres lie just outside it)."""
     seen = np.unique(rasterize(vertices, faces, camera).face)
     keep = np.ones(len(faces), dtype=bool)
     keep[seen[seen >= 0]] = False
     uv, _ = project(vertices[faces].mean(axis=1), camera)
     column, row = np.floor(uv[:, 0] + 0.5).astype(int), np.floor(uv[:, 1] + 0.5).astype(int)
     inside = (column >= 0) & (column < mask.shape[1]) & (row >= 0) & (row < mask.shape[0])
+    near = ndimage.binary_dilation(mask, iterations=MASK_SLACK)
     on = np.zeros(len(faces), dtype=bool)
-    on[inside] = mask[row[inside], column[inside]]
+    on[inside] = near[row[inside], column[inside]]
     return HiddenSurface(vertices, faces[keep & on], colours)
 
 

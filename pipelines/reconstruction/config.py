@@ -30,6 +30,7 @@ from schemas.options import option
 
 VIEW_FILTERS = ("orthographic", "all")
 MODELS = ("layers", "pifu")
+NORMS = ("group", "batch")
 
 
 class _JsonConfig:
@@ -175,6 +176,8 @@ class LayeredModelConfig(_JsonConfig):
         K, the peeled depth layers predicted per pixel (entry, exit, entry, exit, ...).
     widths
         U-Net widths from the output resolution down; each further level halves it.
+    norm
+        "group" (group norm) or "batch" (batch norm) after every convolution.
     """
 
     image_size: int = field(default=256, metadata=option("network input side in pixels"))
@@ -184,6 +187,8 @@ class LayeredModelConfig(_JsonConfig):
     layers: int = field(default=4, metadata=option("depth layers per pixel"))
     widths: tuple[int, ...] = field(default=(16, 32, 48, 64, 96), metadata=option(
         "U-Net widths from the output resolution down"))
+    norm: str = field(default="group", metadata=option(
+        "normalization after every convolution", choices=NORMS))
     model: str = "layers"
 
     def __post_init__(self) -> None:
@@ -194,6 +199,8 @@ class LayeredModelConfig(_JsonConfig):
         if self.output_size % 2 ** (len(self.widths) - 1):
             raise ValueError(f"output_size {self.output_size} cannot be halved "
                              f"{len(self.widths) - 1} times")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm must be one of {NORMS}, not {self.norm!r}")
         if self.layers < 2 or self.layers % 2:
             raise ValueError("layers must be an even number (entry and exit pairs), at least 2")
         if not 0.0 <= self.crop_margin <= 2.0:

@@ -20,19 +20,22 @@ from pipelines.reconstruction.config import LayeredModelConfig
 IN_CHANNELS = 4
 
 
-def _norm(channels: int) -> nn.GroupNorm:
+def _norm(kind: str, channels: int) -> nn.Module:
+    if kind == "batch":
+        return nn.BatchNorm2d(channels)
     return nn.GroupNorm(min(8, channels // 4) or 1, channels)
 
 
 class ConvPair(nn.Module):
-    """Two 3x3 convolutions with group norm and ReLU, the first with the given stride."""
+    """Two 3x3 convolutions with normalization ("group" or "batch") and ReLU, the first with
+    the given stride."""
 
-    def __init__(self, c_in: int, c_out: int, stride: int = 1) -> None:
+    def __init__(self, c_in: int, c_out: int, stride: int = 1, norm: str = "group") -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1, bias=False), _norm(c_out),
-            nn.ReLU(inplace=True),
-            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), _norm(c_out),
+            nn.Conv2d(c_in, c_out, 3, stride=stride, padding=1, bias=False),
+            _norm(norm, c_out), nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), _norm(norm, c_out),
             nn.ReLU(inplace=True))
 
     def forward(self, x: Tensor) -> Tensor:
@@ -58,10 +61,11 @@ class LayeredModel(nn.Module):
         widths = config.widths
         # Strides from the input to the output resolution, then halvings below it.
         reduce = config.image_size // config.output_size
-        self.stem = ConvPair(IN_CHANNELS, widths[0], stride=reduce)
-        self.down = nn.ModuleList(ConvPair(widths[i], widths[i + 1], stride=2)
+        norm = config.norm
+        self.stem = ConvPair(IN_CHANNELS, widths[0], stride=reduce, norm=norm)
+        self.down = nn.ModuleList(ConvPair(widths[i], widths[i + 1], stride=2, norm=norm)
                                   for i in range(len(widths) - 1))
-        self.up = nn.ModuleList(ConvPair(widths[i + 1] + widths[i], widths[i])
+        self.up = nn.ModuleList(ConvPair(widths[i + 1] + widths[i], widths[i], norm=norm)
                                 for i in range(len(widths) - 1))
         self.head = nn.Conv2d(widths[0], 5 * config.layers, 1)
 

@@ -87,8 +87,9 @@ def test_writes_the_image_and_the_motion(files: dict[str, Path], scene: Scene,
     out = np.asarray(Image.open(files["out.png"]))
     assert out.shape[2] == (3 if rgb_with_mask else 4)
     if not rgb_with_mask:
-        moved = np.roll(scene.picture.mask, 4, axis=1)
-        assert ((out[..., 3] > 0) == moved).mean() > 0.995
+        # The alpha moves with the object, its anti-aliased edge included.
+        moved = np.roll(scene.picture.image[..., 3], 4, axis=1)
+        assert (np.abs(out[..., 3].astype(int) - moved) <= 1).mean() > 0.995
     with Image.open(gif) as motion:
         assert motion.n_frames == 4
 
