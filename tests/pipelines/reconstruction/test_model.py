@@ -70,3 +70,7 @@ def test_presets_have_the_parameter_counts_the_readme_quotes_and_bad_configs_are
         ReconModelConfig(image_size=16, depth=4)
     with pytest.raises(ValueError, match="even number"):
         LayeredModelConfig(layers=3)
+    with pytest.raises(ValueError, match="norm must be one of"):
+        LayeredModelConfig(norm="layer")
+    batch = LayeredModel(LayeredModelConfig(norm="batch"))
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in batch.modules())
