@@ -132,8 +132,10 @@ def _canvas(page, source: str = "learned") -> np.ndarray:  # noqa: ANN001 (a Pla
     return np.array(data["data"], dtype=np.uint8).reshape(data["height"], data["width"], 4)
 
 
-def _settled(page, handles: int, timeout: float = 60.0) -> dict:  # noqa: ANN001
-    """Wait until the learned view shows a pose of `handles` handles with nothing pending."""
+def _settled(page, handles: int, timeout: float = 300.0) -> dict:  # noqa: ANN001
+    """Wait until the learned view shows a pose of `handles` handles with nothing pending (a
+    new handle set solves BBW, and the first solve starts its worker processes: on a loaded
+    2-core machine that took over a minute)."""
     selector = '.view[data-source="learned"] canvas.image'
     page.wait_for_function(f"""() => {{
         const canvas = document.querySelector('{selector}');
