@@ -65,11 +65,12 @@ def test_the_ground_truth_scores_zero_against_itself(scene: Scene, tmp_path: Pat
     l1 = {row["method"]: row["weight_l1"] for row in scores.weight_rows}
     image = {row["method"]: row for row in scores.image_rows}
     assert l1["ground_truth"] == pytest.approx(0.0, abs=1e-9)
-    # Measured: IoU 0.996, PSNR 27.7 dB (ours draws the input's pixels on the front sheet and
-    # the reconstruction behind it, its vertices weighted by the nearest points; the truth
-    # draws the mesh, weighted barycentrically); marching cubes (other tet parameters) L1
-    # 1.44, IoU above 0.98.
-    assert image["ground_truth"]["mask_iou"] > 0.99 and image["ground_truth"]["psnr"] > 26
+    # Measured over three runs (fTetWild's points differ from run to run): IoU 0.993-0.996,
+    # PSNR 25.8-27.7 dB (ours draws the input's pixels on the front sheet and the
+    # reconstruction behind it, its vertices weighted by the nearest points; the truth draws
+    # the mesh, weighted barycentrically); marching cubes (other tet parameters) L1 1.44, IoU
+    # above 0.98.
+    assert image["ground_truth"]["mask_iou"] > 0.985 and image["ground_truth"]["psnr"] > 23
     assert 0 < l1["marching_cubes"] < 3 and image["marching_cubes"]["mask_iou"] > 0.98
     assert [row["method"] for row in scores.weight_rows if row["error"]] == ["broken"]
     assert image["broken"]["error"] == "broken: no weights"
