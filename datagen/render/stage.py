@@ -1,4 +1,5 @@
-"""The `render` stage: one mesh -> its views and its reconstructor samples.
+"""The `render` stage: one mesh -> its views (each with its peeled depth layers, ray-cast on
+the view's resized camera) and its reconstructor samples.
 
 Every random draw of a mesh comes from `keyed_rng(seed, mesh bytes, salt)` with one salt per
 concern (cameras, lights, render seeds, albedo, samples), and all of them happen before a back
