@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from datagen.geometry import usable_cpus
 from pipelines.deform.bbw_settings import DEFAULT_SETTINGS, BBWSettings
@@ -94,17 +94,39 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
 
 def handle_part_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
                         max_iter: int = 100, workers: int | None = None) -> np.ndarray:
-    """`bbw_weights` on the connected parts of A that hold a handle; the other vertices get
-    zero rows (a reconstruction's floating debris, which no handle moves)."""
+    """Lenient `bbw_weights` for predicted operators on reconstructions.
+
+    The connected parts of A that hold no handle (a reconstruction's floating debris, which no
+    handle moves) get zero rows. A vertex that every handle's weight misses inside a part (a
+    learned L can leave a point's row all but empty, so that A couples it to its neighbours by
+    nothing above eps) takes the weights of the nearest vertex, in A's graph, that has some.
+    """
     A = sp.csr_matrix(A)
     handles = np.asarray(handles)
     _, part = connected_components(A, directed=False)
     kept = np.isin(part, part[handles])
     ids = np.flatnonzero(kept)
     local = np.cumsum(kept) - 1
+    kept_A = A[ids][:, ids]
+    raw = solve_bbw(kept_A, local[handles], tol=tol, max_iter=max_iter, workers=workers).weights
+    raw = _borrow_missing_weights(kept_A, raw)
     weights = np.zeros((A.shape[0], len(handles)))
-    weights[ids] = bbw_weights(A[ids][:, ids], local[handles], tol, max_iter, workers)
+    weights[ids] = raw / raw.sum(axis=1, keepdims=True)
     return weights
+
+
+def _borrow_missing_weights(A: sp.csr_matrix, raw: np.ndarray) -> np.ndarray:
+    """Raw weights where every row without weight copies the row of its nearest (fewest edges
+    of A) row with weight; A is connected and the handles' rows have weight."""
+    missing = raw.sum(axis=1) <= 0
+    if not missing.any():
+        return raw
+    _, _, nearest = dijkstra(abs(A), directed=False, unweighted=True,
+                             indices=np.flatnonzero(~missing), min_only=True,
+                             return_predecessors=True)
+    filled = raw.copy()
+    filled[missing] = raw[nearest[missing]]
+    return filled
 
 
 def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,

@@ -124,6 +124,10 @@ class ReconTrainConfig(_JsonConfig):
         so the term never changes the shape network (Tex-PIFu's frozen encoder).
     views
         "orthographic": train on the orthographic views only (the inference camera); "all".
+    max_elevation
+        Train and validate on cameras within this many degrees of the horizon only: a camera
+        far above or below makes the depth trend over the whole object depend on an elevation
+        the image barely shows.
     shuffle_buffer
         Views in the streaming shuffle buffer.
     seed
@@ -148,6 +152,8 @@ class ReconTrainConfig(_JsonConfig):
     lambda_texture: float = field(default=1.0, metadata=option("weight of the texture L1"))
     views: str = field(default="orthographic", metadata=option(
         "views to train on", choices=VIEW_FILTERS))
+    max_elevation: float = field(default=90.0, metadata=option(
+        "train on cameras within this many degrees of the horizon only"))
     shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
     seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
     init: str = field(default="", metadata=option(
@@ -213,8 +219,8 @@ class LayeredTrainConfig(_JsonConfig):
 
     Attributes
     ----------
-    epochs, batch_size, lr, weight_decay, grad_clip, crop_jitter, views, shuffle_buffer,
-    seed, init
+    epochs, batch_size, lr, weight_decay, grad_clip, crop_jitter, views, max_elevation,
+    shuffle_buffer, seed, init
         As `ReconTrainConfig`'s.
     occluded_weight
         Weight of the depth L1 on layers 2..K relative to layer 1 (PeeledHuman weights hidden
@@ -244,6 +250,8 @@ class LayeredTrainConfig(_JsonConfig):
         "points per view in the Chamfer term"))
     views: str = field(default="orthographic", metadata=option(
         "views to train on", choices=VIEW_FILTERS))
+    max_elevation: float = field(default=90.0, metadata=option(
+        "train on cameras within this many degrees of the horizon only"))
     shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
     seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
     init: str = field(default="", metadata=option(

@@ -40,7 +40,7 @@ from pipelines.reconstruction.images import decode_png
 from schemas.conventions import check_split
 
 RENDER, SAMPLES = "render", "recon_samples"
-INDEX_COLUMNS = ["sample_id", "source_sha256", "split", "projection"]
+INDEX_COLUMNS = ["sample_id", "source_sha256", "split", "projection", "elevation_deg"]
 VIEW_COLUMNS = ["sample_id", "source_sha256", "image_png", "mask_png", "projection", "width",
                 "height", "K", "world_to_camera", "near", "far", "azimuth_deg",
                 "elevation_deg", "distance", "fill", "target", "fov_deg", "ortho_half_height"]
@@ -114,10 +114,12 @@ def _sample_rows(samples_dirs: list[Path]) -> dict[str, tuple[str | Path, int, i
 
 
 def index_views(render_dirs: Path | Sequence[Path], split: str, views: str = "orthographic",
-                samples_dir: Path | None = None, need_samples: bool = True) -> ReconIndex:
+                samples_dir: Path | None = None, need_samples: bool = True,
+                max_elevation: float = 90.0) -> ReconIndex:
     """Check every shard's contract and list the views of `split` (orthographic ones only
-    unless `views` is "all") of one or more `DATA/render` folders; with `need_samples`, only
-    views whose mesh has a samples row (samples default to each sibling `recon_samples`)."""
+    unless `views` is "all", and only cameras within `max_elevation` degrees of the horizon)
+    of one or more `DATA/render` folders; with `need_samples`, only views whose mesh has a
+    samples row (samples default to each sibling `recon_samples`)."""
     check_split(split)
     dirs = [Path(render_dirs)] if isinstance(render_dirs, str | Path) else list(render_dirs)
     shards = [shard for d in dirs for shard in find_shards(d, RENDER, "datagen render")]
@@ -133,6 +135,7 @@ def index_views(render_dirs: Path | Sequence[Path], split: str, views: str = "or
             table = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
             rows = tuple(i for i, r in enumerate(table) if r["split"] == split
                          and (views == "all" or r["projection"] == views)
+                         and abs(r["elevation_deg"]) <= max_elevation
                          and (not need_samples or r["source_sha256"] in samples))
             if rows:
                 groups.append(RowGroup(path, group, rows))
@@ -275,7 +278,7 @@ class ReconStream(IterableDataset):
     render_dirs
         One or more `DATA/render` folders; samples, where the examples need them, are read
         from each sibling `DATA/recon_samples`.
-    split, views
+    split, views, max_elevation
         Which views (see `index_views`).
     examples
         What a view becomes (`PointExamples` for PIFu, `LayerExamples` for the layers).
@@ -286,11 +289,13 @@ class ReconStream(IterableDataset):
 
     def __init__(self, render_dirs: Path | Sequence[Path], split: str, examples: ViewExamples,
                  batch_size: int, seed: int = 0, shuffle: bool = True,
-                 shuffle_buffer: int = 64, views: str = "orthographic") -> None:
+                 shuffle_buffer: int = 64, views: str = "orthographic",
+                 max_elevation: float = 90.0) -> None:
         super().__init__()
         if batch_size < 1:
             raise ValueError("batch_size must be at least 1")
-        self.index = index_views(render_dirs, split, views, need_samples=examples.needs_samples)
+        self.index = index_views(render_dirs, split, views, need_samples=examples.needs_samples,
+                                 max_elevation=max_elevation)
         self.examples = examples
         self.batch_size, self.seed = batch_size, seed
         self.shuffle, self.shuffle_buffer = shuffle, max(1, shuffle_buffer)

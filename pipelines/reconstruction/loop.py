@@ -129,7 +129,7 @@ def evaluate_recon(model: nn.Module, recipe: Recipe, loader: DataLoader, config:
 def _streams(shards: Path | Sequence[Path], recipe: Recipe, model_config: Any,
              config: Any) -> tuple[ReconStream, ReconStream | None]:
     common = dict(render_dirs=shards, batch_size=config.batch_size, seed=config.seed,
-                  views=config.views)
+                  views=config.views, max_elevation=config.max_elevation)
     train_stream = ReconStream(split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
                                examples=recipe.examples(model_config, config,
                                                         config.crop_jitter), **common)

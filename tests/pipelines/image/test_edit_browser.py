@@ -160,12 +160,6 @@ def _download(page, button: str, folder: Path) -> Path:  # noqa: ANN001
     return path
 
 
-# Known flaky on a clean clone (failed in 2 of 4 runs there, passed in every run in the
-# working tree): fTetWild's nondeterministic tets of the capsule cross sometimes leave the
-# learned BBW with "some vertices got zero weight from every handle", and the pose then never
-# settles. It still runs in CI; fix the BBW failure, then remove this mark.
-@pytest.mark.xfail(strict=False, reason="learned BBW on some fTetWild outputs of the capsule "
-                   "cross gives vertices no weight (issue 22 note)")
 def test_edit_an_image_in_the_browser(server: Server, page, tmp_path: Path) -> None:  # noqa: ANN001
     assert page.evaluate("() => !!document.createElement('canvas').getContext('webgl2')")
     page.set_input_files("#file", str(server.image))

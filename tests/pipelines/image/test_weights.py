@@ -23,3 +23,21 @@ def test_parts_without_a_handle_get_zero_weights() -> None:
     assert np.array_equal(weights[20:], np.zeros((6, 2)))
     assert weights[0, 0] == 1.0 and weights[19, 1] == 1.0
     assert np.all(np.diff(weights[:20, 0]) <= 1e-9)
+
+
+def test_a_vertex_no_weight_reaches_borrows_its_neighbours() -> None:
+    """A learned L can leave a point's row all but empty: BBW then gives it zero weight from
+    every handle, and it takes the weights of its nearest vertex in A's graph instead."""
+    n = 21
+    W = sp.lil_matrix((n, n))
+    for i in range(19):
+        W[i, i + 1] = W[i + 1, i] = 1.0
+    W[20, 5] = W[5, 20] = 1e-12
+    W = W.tocsr()
+    L = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+    A = (L @ L + 1e-8 * sp.eye(n)).tocsr()
+    weights = handle_part_weights(A, np.array([0, 19]), workers=1)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0)
+    # A = L L couples vertex 20 to 5 and to 5's neighbours: one of them lends its row.
+    assert any(np.array_equal(weights[20], weights[j]) for j in (4, 5, 6))
+    assert np.allclose(weights[[0, 19]], np.eye(2))

@@ -6,6 +6,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 
+import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
@@ -13,7 +15,7 @@ from torch.nn import functional
 from torch.utils.data import DataLoader
 
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint
-from pipelines.reconstruction.data import PointDraws, PointExamples, ReconStream
+from pipelines.reconstruction.data import PointDraws, PointExamples, ReconStream, index_views
 from pipelines.reconstruction.layer_targets import LayerExamples
 from pipelines.reconstruction.loop import RECIPES, RUN_LOG_FIELDS, TIMING_LOG_FIELDS, train_recon
 from pipelines.reconstruction.reconstruct import load_reconstructor
@@ -172,3 +174,16 @@ def test_a_render_shard_without_layers_is_a_one_line_error(render_dir, tmp_path)
                                           "version 2; re-run `datagen render`") as caught:
         ReconStream(old, "train", LayerExamples(64, 0.2, 32), 2)
     assert "\n" not in str(caught.value)
+
+
+def test_max_elevation_keeps_the_cameras_near_the_horizon(render_dir) -> None:
+    """`--max-elevation` indexes exactly the views whose camera lies within it."""
+    shards = sorted(render_dir.glob("*.parquet"))
+    table = pa.concat_tables(pq.read_table(s, columns=["split", "projection", "elevation_deg"])
+                             for s in shards).to_pylist()
+    train = [r["elevation_deg"] for r in table
+             if r["split"] == "train" and r["projection"] == "orthographic"]
+    limit = float(np.median(np.abs(train)))
+    near = index_views(render_dir, "train", max_elevation=limit, need_samples=False)
+    assert near.n_views == sum(abs(e) <= limit for e in train)
+    assert 0 < near.n_views < index_views(render_dir, "train", need_samples=False).n_views
