@@ -68,7 +68,8 @@ def _recon_eval(args: argparse.Namespace) -> int:
     for position, model in enumerate(models):
         scored, examples = evaluate_views(
             args.shards, args.meshes, model, split=args.split, views=args.views,
-            resolution=args.resolution, max_views=args.max_views, seed=args.seed,
+            max_elevation=args.max_elevation, resolution=args.resolution,
+            max_views=args.max_views, seed=args.seed,
             keep=args.figure_views if position == 0 else 0, progress=not args.quiet)
         rows += scored
         summaries.append(_summary(method_name(model), scored))
@@ -122,6 +123,9 @@ def add_recon_eval(commands: argparse._SubParsersAction) -> None:
     add_model_options(parser, laplacian=False)
     parser.add_argument("--views", choices=("orthographic", "all"), default="orthographic",
                         help="views to score (default: orthographic)")
+    parser.add_argument("--max-elevation", type=float, default=90.0, metavar="DEG",
+                        help="score only cameras within DEG degrees of the horizon "
+                        "(default: 90, every view)")
     add_reconstruction_options(parser, tets=False)
     parser.add_argument("--seed", type=int, default=0, help="seed of the surface samples")
     parser.add_argument("--figure-views", type=int, default=4,

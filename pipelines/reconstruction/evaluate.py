@@ -45,8 +45,8 @@ def method_name(model: Reconstructor) -> str:
         return FLOOR
     return "layers" if isinstance(model, LayeredModel) else "pifu"
 
-PER_VIEW_COLUMNS = ("method", "sample_id", "mesh_id", "view", "chamfer", "p2s", "iou",
-                    "depth_extent", "chamfer_depth_aligned", "radius", "error")
+PER_VIEW_COLUMNS = ("method", "sample_id", "mesh_id", "view", "elevation_deg", "chamfer", "p2s",
+                    "iou", "depth_extent", "chamfer_depth_aligned", "radius", "error")
 # Scored per view besides METRICS: the reconstruction's extent along the view's axis over the
 # truth's, less 1 (0: the right depth; a silhouette extruded through the cube scores high);
 # and the Chamfer distance after moving the reconstruction along the view's axis so that its
@@ -73,11 +73,11 @@ def depth_extent(predicted: trimesh.Trimesh, truth: trimesh.Trimesh, camera: Cam
     return float(ours / theirs - 1.0)
 
 
-def render_views(render_dir: Path, split: str, views: str) -> Iterator[tuple[dict[str, Any],
-                                                                           dict[str, Any]]]:
-    """(view row, samples row) of every chosen view ("orthographic" or "all") of a split, in
-    shard order."""
-    index = index_views(render_dir, split, views)
+def render_views(render_dir: Path, split: str, views: str, max_elevation: float = 90.0
+                 ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+    """(view row, samples row) of every chosen view ("orthographic" or "all", cameras within
+    `max_elevation` degrees of the horizon) of a split, in shard order."""
+    index = index_views(render_dir, split, views, max_elevation=max_elevation)
     for group in index.groups:
         rows = open_shard(group.path).read_row_group(
             group.index, columns=[*VIEW_COLUMNS, "mesh_id", "source", "view"]).to_pylist()
@@ -115,7 +115,8 @@ def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, 
 
 
 def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
-                   split: str = "test", views: str = "orthographic", resolution: int = 128,
+                   split: str = "test", views: str = "orthographic",
+                   max_elevation: float = 90.0, resolution: int = 128,
                    max_views: int | None = None, seed: int = 0, keep: int = 0,
                    progress: bool = True) -> tuple[list[dict[str, Any]], list[Example]]:
     """Per-view metrics rows (PER_VIEW_COLUMNS) of the split's views (at most `max_views`) and
@@ -123,9 +124,10 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
     generator seeded by `seed` and the view's position. A view without a reconstructed surface
     scores NaN and says why in `error`."""
     rows, examples = [], []
-    chosen = spread(list(render_views(render_dir, split, views)), max_views)
+    chosen = spread(list(render_views(render_dir, split, views, max_elevation)), max_views)
     if not chosen:
-        raise ValueError(f"no {views} {split} views in {render_dir}")
+        raise ValueError(f"no {views} {split} views within {max_elevation} degrees of the "
+                         f"horizon in {render_dir}")
     meshes: dict[str, trimesh.Trimesh] = {}
     for position, (view, samples) in enumerate(tqdm(chosen, desc="recon-eval",
                                                     disable=not progress)):
@@ -138,7 +140,8 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
             meshes[source] = load_mesh(path)
         image = np.dstack([decode_png(view["image_png"]), decode_png(view["mask_png"])])
         row = {"method": method_name(model), "sample_id": view["sample_id"],
-               "mesh_id": view["mesh_id"], "view": view["view"], "radius": samples["radius"],
+               "mesh_id": view["mesh_id"], "view": view["view"],
+               "elevation_deg": view["elevation_deg"], "radius": samples["radius"],
                "error": ""}
         try:
             surface = reconstruct_surface(image, None, model, resolution=resolution)

@@ -55,6 +55,12 @@ def test_recon_eval_scores_every_test_view(recon_data, render_dir, trained, trai
     assert (out / "recon_summary.csv").is_file()
     assert (out / "recon_views.png").stat().st_size > 1000
     assert "pifu: 3 test views" in capsys.readouterr().out
+    level = sorted(abs(float(r["elevation_deg"])) for r in rows)[0]
+    assert popout(["recon-eval", "--shards", str(render_dir), "--meshes",
+                   str(recon_data / "meshes"), "--recon", str(trained), "--out", str(out),
+                   "--resolution", "24", "--max-elevation", str(level + 1e-6),
+                   "--figure-views", "0", "--quiet"]) == 0
+    assert "pifu: 1 test views" in capsys.readouterr().out
     assert popout(["recon-eval", "--shards", str(render_dir), "--meshes", str(tmp_path),
                    "--recon", str(trained), "--out", str(out), "--quiet"]) == 2
     assert "ground-truth mesh" in capsys.readouterr().err
