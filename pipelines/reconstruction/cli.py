@@ -20,6 +20,7 @@ from pipelines.reconstruction.figures import recon_figure
 from pipelines.reconstruction.images import read_image
 from pipelines.reconstruction.inflation import InflatedSilhouette
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct
+from pipelines.reconstruction.true_layers import TrueLayers
 from pipelines.shipped_models import require_model
 
 
@@ -64,6 +65,8 @@ def _recon_eval(args: argparse.Namespace) -> int:
     models = [load_reconstructor(require_model(args.recon, "reconstructor"))]
     if args.floor:
         models.append(InflatedSilhouette())
+    if args.oracle:
+        models.append(TrueLayers)
     rows, summaries = [], []
     for position, model in enumerate(models):
         scored, examples = evaluate_views(
@@ -134,6 +137,9 @@ def add_recon_eval(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--floor", action="store_true",
                         help="also score the no-learning floor (the silhouette inflated by its "
                         "distance transform) as its own rows")
+    parser.add_argument("--oracle", action="store_true",
+                        help="also score each view's own peeled layers meshed as predicted "
+                        "ones are (the representation's ceiling; needs the render's layers)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
     parser.set_defaults(func=_recon_eval)
 

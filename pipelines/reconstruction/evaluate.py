@@ -10,7 +10,7 @@ labelled query points (`pipelines.reconstruction.metrics`).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,16 +31,21 @@ from pipelines.reconstruction.data import (
 )
 from pipelines.reconstruction.figures import Example
 from pipelines.reconstruction.inflation import InflatedSilhouette
+from pipelines.reconstruction.layer_targets import LAYER_COLUMNS
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.metrics import METRICS, reconstruction_metrics
 from pipelines.reconstruction.reconstruct import Reconstructor, reconstruct_surface
+from pipelines.reconstruction.true_layers import TrueLayers
 
 # Names of the reconstructors in the rows (`method`).
 FLOOR = "inflated_silhouette"
+ORACLE = "true_layers"
 
 
-def method_name(model: Reconstructor) -> str:
-    """The row name of a reconstructor: layers, pifu or the floor."""
+def method_name(model: Reconstructor | type[TrueLayers]) -> str:
+    """The row name of a reconstructor: layers, pifu, the floor or the true layers."""
+    if model is TrueLayers or isinstance(model, TrueLayers):
+        return ORACLE
     if isinstance(model, InflatedSilhouette):
         return FLOOR
     return "layers" if isinstance(model, LayeredModel) else "pifu"
@@ -73,14 +78,16 @@ def depth_extent(predicted: trimesh.Trimesh, truth: trimesh.Trimesh, camera: Cam
     return float(ours / theirs - 1.0)
 
 
-def render_views(render_dir: Path, split: str, views: str, max_elevation: float = 90.0
-                 ) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
+def render_views(render_dir: Path, split: str, views: str, max_elevation: float = 90.0,
+                 columns: Sequence[str] = ()) -> Iterator[tuple[dict[str, Any], dict[str, Any]]]:
     """(view row, samples row) of every chosen view ("orthographic" or "all", cameras within
-    `max_elevation` degrees of the horizon) of a split, in shard order."""
+    `max_elevation` degrees of the horizon) of a split, in shard order; the view rows hold
+    the input's columns and the extra `columns`."""
     index = index_views(render_dir, split, views, max_elevation=max_elevation)
     for group in index.groups:
         rows = open_shard(group.path).read_row_group(
-            group.index, columns=[*VIEW_COLUMNS, "mesh_id", "source", "view"]).to_pylist()
+            group.index, columns=[*VIEW_COLUMNS, "mesh_id", "source", "view", *columns]
+        ).to_pylist()
         for r in group.rows:
             path, sample_group, sample_row = index.samples[rows[r]["source_sha256"]]
             samples = open_shard(path).read_row_group(
@@ -114,7 +121,8 @@ def in_view_frame(mesh: trimesh.Trimesh, view: dict[str, Any], framing: Camera, 
                            process=False)
 
 
-def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
+def evaluate_views(render_dir: Path, meshes_dir: Path,
+                   model: Reconstructor | type[TrueLayers], *,
                    split: str = "test", views: str = "orthographic",
                    max_elevation: float = 90.0, resolution: int = 128,
                    max_views: int | None = None, seed: int = 0, keep: int = 0,
@@ -122,9 +130,12 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
     """Per-view metrics rows (PER_VIEW_COLUMNS) of the split's views (at most `max_views`) and
     the first `keep` reconstructions (for `recon_figure`); surface samples are drawn from a
     generator seeded by `seed` and the view's position. A view without a reconstructed surface
-    scores NaN and says why in `error`."""
+    scores NaN and says why in `error`. `model` may be the class `TrueLayers` itself: every view
+    is then reconstructed from its own stored layers (the representation's ceiling)."""
     rows, examples = [], []
-    chosen = spread(list(render_views(render_dir, split, views, max_elevation)), max_views)
+    oracle = model is TrueLayers
+    chosen = spread(list(render_views(render_dir, split, views, max_elevation,
+                                      LAYER_COLUMNS if oracle else ())), max_views)
     if not chosen:
         raise ValueError(f"no {views} {split} views within {max_elevation} degrees of the "
                          f"horizon in {render_dir}")
@@ -139,23 +150,24 @@ def evaluate_views(render_dir: Path, meshes_dir: Path, model: Reconstructor, *,
                                  "folder `datagen render` read?)")
             meshes[source] = load_mesh(path)
         image = np.dstack([decode_png(view["image_png"]), decode_png(view["mask_png"])])
-        row = {"method": method_name(model), "sample_id": view["sample_id"],
+        reconstructor = TrueLayers(view) if oracle else model
+        row = {"method": method_name(reconstructor), "sample_id": view["sample_id"],
                "mesh_id": view["mesh_id"], "view": view["view"],
                "elevation_deg": view["elevation_deg"], "radius": samples["radius"],
                "error": ""}
         try:
-            surface = reconstruct_surface(image, None, model, resolution=resolution)
+            surface = reconstruct_surface(image, None, reconstructor, resolution=resolution)
         except ValueError as exc:
             rows.append({**row, **dict.fromkeys(VIEW_METRICS, float("nan")), "error": str(exc)})
             continue
         if len(examples) < keep:
             truth = trimesh.Trimesh(to_framing_frame(meshes[source].vertices, view,
                                                      surface.camera, surface.box,
-                                                     model.config.image_size),
+                                                     reconstructor.config.image_size),
                                     meshes[source].faces, process=False)
             examples.append(Example(image, surface.mesh, surface.camera, truth))
         placed = in_view_frame(surface.mesh, view, surface.camera, surface.box,
-                               model.config.image_size)
+                               reconstructor.config.image_size)
         scores = reconstruction_metrics(
             placed, meshes[source], np.asarray(samples["query_points"]).reshape(-1, 3),
             np.asarray(samples["occupancy"]), np.random.default_rng([seed, position]))

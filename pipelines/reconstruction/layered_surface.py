@@ -11,6 +11,7 @@ a silhouette crossing falls half-way between an inside and an outside pixel.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -18,6 +19,7 @@ import trimesh
 from skimage.measure import marching_cubes
 
 from datagen.geometry.cameras import Camera
+from pipelines.reconstruction.config import LayeredModelConfig
 from pipelines.reconstruction.crop import CropBox, crop_image, from_ndc
 from pipelines.reconstruction.layered_model import LayeredModel
 
@@ -35,6 +37,17 @@ class PredictedLayers:
     depth: np.ndarray
     exists: np.ndarray
     albedo: np.ndarray
+
+
+class LayerSource(Protocol):
+    """A reconstructor that gives layers without a network (the inflated-silhouette floor, the
+    true layers of a render): it crops and grids as a layered model of its `config` would."""
+
+    config: LayeredModelConfig
+
+    def layers(self, pixels: np.ndarray, coverage: np.ndarray, box: CropBox) -> PredictedLayers:
+        """Layers of the image whose network input is `pixels` and coverage `coverage`,
+        cropped to `box`."""
 
 
 def predict_layers(model: LayeredModel, pixels: np.ndarray, coverage: np.ndarray,

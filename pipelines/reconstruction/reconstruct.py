@@ -41,9 +41,9 @@ from pipelines.reconstruction.crop import (
     to_ndc,
 )
 from pipelines.reconstruction.data import network_input
-from pipelines.reconstruction.inflation import InflatedSilhouette
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.layered_surface import (
+    LayerSource,
     layer_point_colours,
     layered_surface,
     predict_layers,
@@ -217,17 +217,17 @@ def _pifu_surface(image: np.ndarray, mask: np.ndarray | None, model: ReconModel,
 
 
 def _layered_surface(image: np.ndarray, mask: np.ndarray | None,
-                     model: LayeredModel | InflatedSilhouette) -> Surface:
+                     model: LayeredModel | LayerSource) -> Surface:
     """The layers' marching-cubes surface and colours from the nearest layer pixel, its albedo
     scaled per channel to the input's brightness (albedo carries no shading)."""
     premultiplied, coverage = image_layers(image, mask)
     binary = coverage > 0.5
     box = crop_box(binary, model.config.crop_margin)
     pixels = network_input(premultiplied, coverage, box, model.config.image_size)
-    if isinstance(model, InflatedSilhouette):
-        layers = model.layers(pixels, coverage, box)
-    else:
+    if isinstance(model, LayeredModel):
         layers = predict_layers(model, pixels, coverage, box)
+    else:
+        layers = model.layers(pixels, coverage, box)
     camera = framing_camera(*binary.shape, box)
     cropped = crop_camera(camera, box, model.config.image_size)
     mesh = layered_surface(layers, cropped, camera.distance)
@@ -241,7 +241,7 @@ def _layered_surface(image: np.ndarray, mask: np.ndarray | None,
     return Surface(mesh, camera, binary, box, lambda queries: colours[tree.query(queries)[1]])
 
 
-Reconstructor = ReconModel | LayeredModel | InflatedSilhouette
+Reconstructor = ReconModel | LayeredModel | LayerSource
 
 
 def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Reconstructor, *,
@@ -250,9 +250,9 @@ def reconstruct_surface(image: np.ndarray, mask: np.ndarray | None, model: Recon
     is none. `resolution` is PIFu's grid (the layered models mesh their own output grid)."""
     if resolution < 8:
         raise ValueError("the grid resolution must be at least 8")
-    if isinstance(model, LayeredModel | InflatedSilhouette):
-        return _layered_surface(image, mask, model)
-    return _pifu_surface(image, mask, model, resolution)
+    if isinstance(model, ReconModel):
+        return _pifu_surface(image, mask, model, resolution)
+    return _layered_surface(image, mask, model)
 
 
 def tet_vertices(mesh: trimesh.Trimesh, quality: str = "fast",

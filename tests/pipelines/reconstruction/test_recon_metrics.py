@@ -36,10 +36,16 @@ def test_recon_eval_scores_every_test_view(recon_data, render_dir, trained, trai
     out = tmp_path / "results"
     assert popout(["recon-eval", "--shards", str(render_dir), "--meshes",
                    str(recon_data / "meshes"), "--recon", str(trained_layers), "--out",
-                   str(out), "--floor", "--quiet"]) == 0
+                   str(out), "--floor", "--oracle", "--quiet"]) == 0
     with open(out / "recon_summary.csv", newline="") as handle:
         summary = {r["method"]: r for r in csv.DictReader(handle)}
-    assert set(summary) == {"layers", "inflated_silhouette"}
+    assert set(summary) == {"layers", "inflated_silhouette", "true_layers"}
+    # The box's own layers meshed on the 32-pixel output grid: within a few voxels of it, with
+    # its depth, and far nearer than the tiny network or the floor.
+    oracle = summary["true_layers"]
+    assert float(oracle["chamfer_mean"]) < 0.5 * min(
+        float(summary[m]["chamfer_mean"]) for m in ("layers", "inflated_silhouette"))
+    assert abs(float(oracle["depth_extent_max_abs"])) < 0.1
     # A box seen face-on inflated by its distance transform is a pyramid-like slab: it gets
     # the depth wrong, by a measurable amount.
     assert float(summary["inflated_silhouette"]["depth_extent_max_abs"]) > 0.05
