@@ -106,15 +106,21 @@ def open_shard(path: str | Path) -> pq.ParquetFile:
     return pq.ParquetFile(filesystem.open_input_file(inner))
 
 
-def index_shards(directory: str | Path, split: str) -> ShardIndex:
-    """Check every shard's contract and list the rows of `split`."""
+def index_shards(directories: str | Path | Sequence[str | Path], split: str) -> ShardIndex:
+    """Check every shard's contract and list the rows of `split` of one or more
+    `DATA/supervision` folders (training on a mix reads several; they must agree on the KNN
+    size and on how labels are normalized)."""
     check_split(split)
+    folders = [directories] if isinstance(directories, str | Path) else list(directories)
     refs, ks, scales = [], set(), None
-    for path in find_shards(directory):
+    for path in (shard for folder in folders for shard in find_shards(folder)):
         file = open_shard(path)
         schemas.check_version(file.schema_arrow, KIND, where=str(path))
-        scales = scales or label_scales(schemas.schema_metadata(file.schema_arrow),
-                                        file.schema_arrow.names)
+        these = label_scales(schemas.schema_metadata(file.schema_arrow), file.schema_arrow.names)
+        if scales is not None and these != scales:
+            raise ValueError(f"{path} normalizes labels by {these} but an earlier shard by "
+                             f"{scales}; train on shards of one schema")
+        scales = these
         for group in range(file.num_row_groups):
             rows = file.read_row_group(group, columns=INDEX_COLUMNS).to_pylist()
             chosen = [(i, r) for i, r in enumerate(rows) if r["split"] == split]
@@ -123,6 +129,7 @@ def index_shards(directory: str | Path, split: str) -> ShardIndex:
                             r["contact_gap"]) for i, r in chosen]
             ks.update(int(r["k"]) for _, r in chosen)
     if len(ks) > 1:
-        raise ValueError(f"shards in {directory} mix KNN sizes k={sorted(ks)}; use one datagen run")
+        raise ValueError(f"shards in {', '.join(map(str, folders))} mix KNN sizes "
+                         f"k={sorted(ks)}; supervise them with one --k")
     return ShardIndex(tuple(refs), ks.pop() if ks else 0, scales or {})
 

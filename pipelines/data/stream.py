@@ -222,13 +222,13 @@ def buffer_shuffle(items: list[Any], size: int, rng: np.random.Generator) -> lis
 
 
 class SupervisionStream(IterableDataset):
-    """Batches of one split of a supervision shard directory, for a DataLoader with
+    """Batches of one split of supervision shard directories, for a DataLoader with
     `batch_size=None`.
 
     Parameters
     ----------
     directory
-        `DATA/supervision`.
+        `DATA/supervision`, or several (a mix, see `index_shards`).
     split
         "train", "val" or "test".
     batch_size
@@ -250,7 +250,7 @@ class SupervisionStream(IterableDataset):
 
     def __init__(
         self,
-        directory: str | Path,
+        directory: str | Path | Sequence[str | Path],
         split: str,
         batch_size: int,
         seed: int = 0,

@@ -38,8 +38,9 @@ from schemas.storage import location
 RECON, LAPLACIAN = "recon", "laplacian"
 LAPLACIAN_TRAINER = Trainer(
     prog="train", description=__doc__ or "",
-    shards_help="DATA/supervision folder written by `datagen supervise` (a path, or a URI "
-    "that pyarrow.fs reads, such as s3://bucket/DATA/supervision)", shards_type=location,
+    shards_help="DATA/supervision folders written by `datagen supervise` (paths, or URIs "
+    "that pyarrow.fs reads, such as s3://bucket/DATA/supervision); several train on their mix",
+    shards_type=location, shards_nargs="+",
     presets=PRESETS, model_config=ModelConfig, train_config=TrainConfig,
     load_checkpoint=load_checkpoint)
 

@@ -13,6 +13,7 @@ adds make GPU runs reproducible only up to rounding).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
@@ -96,8 +97,8 @@ def _loader(stream: SupervisionStream, options: RunOptions, seed: int) -> DataLo
                       generator=torch.Generator().manual_seed(seed))
 
 
-def _streams(shards: str | Path, model_config: ModelConfig, config: TrainConfig,
-             options: RunOptions, rank: int, world: int
+def _streams(shards: str | Path | Sequence[str | Path], model_config: ModelConfig,
+             config: TrainConfig, options: RunOptions, rank: int, world: int
              ) -> tuple[SupervisionStream, SupervisionStream | None]:
     """The shuffled train stream and the ordered validation stream (None if no val rows)."""
     planner = None
@@ -122,7 +123,7 @@ def _streams(shards: str | Path, model_config: ModelConfig, config: TrainConfig,
 
 
 def train(
-    shards: str | Path,
+    shards: str | Path | Sequence[str | Path],
     out: Path,
     model_config: ModelConfig,
     config: TrainConfig,

@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import scipy.sparse as sp
 from torch.utils.data import DataLoader
 
 import schemas
-from pipelines.data.index import find_shards
+from pipelines.data.index import find_shards, index_shards
 from pipelines.data.stream import SupervisionStream, buffer_shuffle
 
 
@@ -143,3 +145,24 @@ def test_a_uri_folder_streams_what_its_path_streams(supervision_dir):
         np.testing.assert_array_equal(mine.L.numpy(), theirs.L.numpy())
     with pytest.raises(ValueError, match="does not exist"):
         SupervisionStream(uri + "-missing", "train", batch_size=1)
+
+
+def test_several_folders_stream_their_mix_and_must_agree_on_k(supervision_dir, tmp_path):
+    """`train --shards A B` reads every row of both; folders of two KNN sizes are refused."""
+    copy = tmp_path / "copy"
+    shutil.copytree(supervision_dir, copy)
+    one = index_shards(supervision_dir, "train")
+    mix = index_shards([supervision_dir, copy], "train")
+    assert mix.n_rows == 2 * one.n_rows and mix.k == one.k
+    stream = SupervisionStream([supervision_dir, copy], "train", batch_size=1, shuffle=False)
+    assert len(list(stream)) == 2 * one.n_rows
+    other_k = tmp_path / "other-k"
+    other_k.mkdir()
+    shard = sorted(supervision_dir.glob("*.parquet"))[0]
+    table = pq.read_table(shard)
+    column = table.schema.get_field_index("k")
+    field = table.schema.field(column)
+    table = table.set_column(column, field, pa.array([one.k + 1] * table.num_rows, field.type))
+    pq.write_table(table, other_k / shard.name)
+    with pytest.raises(ValueError, match="mix KNN sizes"):
+        index_shards([supervision_dir, other_k], "train")
