@@ -117,6 +117,13 @@ def assign_family_split(family: str, subject: str, seed: int,
     return assign_split(subject, seed, fractions)
 
 
+def shape_family(group: str, subject: str | None) -> str | None:
+    """The shape family of a supervision row from its split key: a row split by family has the
+    key family/subject (`datagen.jobs.splits.group_key`); None for a row split otherwise."""
+    family, _, rest = group.partition("/")
+    return family if subject is not None and rest == subject else None
+
+
 def keyed_rng(seed: int, *keys: str) -> np.random.Generator:
     """A generator that depends only on (seed, keys): an input's content hash, a sample id, a
     salt naming the draw. Never on input order or worker, so reruns and engines agree."""

@@ -17,12 +17,12 @@ import pyarrow.fs as pafs
 import pyarrow.parquet as pq
 
 import schemas
-from schemas.conventions import check_split, label_scales
+from schemas.conventions import check_split, label_scales, shape_family
 from schemas.storage import Storage, is_uri
 
 KIND = "supervision"
 INDEX_COLUMNS = ["sample_id", "mesh_id", "split", "subject", "pose", "topology", "pose_family",
-                 "contact_gap", "n_points", "k"]
+                 "contact_gap", "n_points", "k", "group"]
 
 Item = TypeVar("Item")
 
@@ -38,7 +38,8 @@ def spread(items: Sequence[Item], count: int | None) -> list[Item]:
 
 @dataclass(frozen=True)
 class RowRef:
-    """Where one row lives (shard, row group, row within it), and what identifies it."""
+    """Where one row lives (shard, row group, row within it), and what identifies it (the
+    shape family of a row split by family, `schemas.conventions.shape_family`)."""
 
     path: str | Path
     group: int
@@ -51,6 +52,7 @@ class RowRef:
     n_points: int
     pose_family: str | None = None
     contact_gap: float | None = None
+    family: str | None = None
 
 
 @dataclass(frozen=True)
@@ -126,7 +128,8 @@ def index_shards(directories: str | Path | Sequence[str | Path], split: str) -> 
             chosen = [(i, r) for i, r in enumerate(rows) if r["split"] == split]
             refs += [RowRef(path, group, i, r["sample_id"], r["mesh_id"], r["subject"],
                             r["pose"], r["topology"], int(r["n_points"]), r["pose_family"],
-                            r["contact_gap"]) for i, r in chosen]
+                            r["contact_gap"], shape_family(r["group"], r["subject"]))
+                     for i, r in chosen]
             ks.update(int(r["k"]) for _, r in chosen)
     if len(ks) > 1:
         raise ValueError(f"shards in {', '.join(map(str, folders))} mix KNN sizes "

@@ -283,7 +283,8 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
             result.records.append({
                 "sample_id": ref.sample_id, "mesh_id": ref.mesh_id, "method": name,
                 "pose_family": ref.pose_family, "contact": _contact(ref),
-                "handles": count, "deformation": d, "target": run.plan[d].label,
+                "shape_family": ref.family, "handles": count, "deformation": d,
+                "target": run.plan[d].label,
                 "weight_l1": l1, "chamfer": chamfer_distance(theirs, mine),
                 "hausdorff": hausdorff_distance(theirs, mine),
                 "seconds": entry.operator_seconds + entry.weights_seconds,

@@ -18,8 +18,9 @@ METRIC_TITLES = {
     "chamfer": "Chamfer",
     "hausdorff": "Hausdorff",
 }
-PER_SHAPE_FIELDS = ["sample_id", "mesh_id", "method", "pose_family", "contact", "handles",
-                    "deformations", *METRICS, "seconds", "operator_seconds", "weights_seconds"]
+PER_SHAPE_FIELDS = ["sample_id", "mesh_id", "method", "shape_family", "pose_family", "contact",
+                    "handles", "deformations", *METRICS, "seconds", "operator_seconds",
+                    "weights_seconds"]
 GROUP_TITLES = {
     MAIN: "Main comparison: every method reads only the evaluated points",
     ORACLE_SURFACE: "Oracle surface: reconstructions from the exact input surface (not a fair "
@@ -61,8 +62,8 @@ def per_shape_rows(result: EvalResult) -> list[dict]:
     rows = []
     for records in groups.values():
         first = records[0]
-        row = {key: first.get(key) for key in ("sample_id", "mesh_id", "method", "pose_family",
-                                                "contact", "handles")}
+        row = {key: first.get(key) for key in ("sample_id", "mesh_id", "method", "shape_family",
+                                                "pose_family", "contact", "handles")}
         row["deformations"] = len(records)
         for key in (*METRICS, "seconds", "operator_seconds", "weights_seconds"):
             row[key] = float(np.mean([r[key] for r in records]))
@@ -119,11 +120,13 @@ def markdown_table(result: EvalResult, methods: list[str] | None = None) -> str:
 
 
 def breakdown_rows(result: EvalResult, methods: list[str]) -> list[dict]:
-    """Weight L1 per method, handle count and subset of shapes: each pose family, and shapes
-    whose limbs touch against those where they are apart (where characters metadata says)."""
+    """Weight L1 per method, handle count and subset of shapes: each shape family (rows split
+    by family), each pose family, and shapes whose limbs touch against those where they are
+    apart (where the metadata says)."""
     rows = []
     shapes = per_shape_rows(result)
-    subsets = [("pose_family", v) for v in sorted({r["pose_family"] for r in shapes} - {None})]
+    subsets = [("shape_family", v) for v in sorted({r["shape_family"] for r in shapes} - {None})]
+    subsets += [("pose_family", v) for v in sorted({r["pose_family"] for r in shapes} - {None})]
     subsets += [("contact", v) for v in sorted({r["contact"] for r in shapes} - {None})]
     for key, value in subsets:
         for row in table_rows(result, methods, lambda r, k=key, v=value: r[k] == v):
@@ -198,7 +201,7 @@ def write_tables(result: EvalResult, out: Path) -> dict[str, Path]:
             names += [] if csv_name in names else [csv_name]
     breakdown = breakdown_rows(result, group_methods(result, MAIN))
     if breakdown:
-        report += ["## Weight L1 by pose family and contact (main comparison)", "",
+        report += ["## Weight L1 by shape family, pose family and contact (main comparison)", "",
                    _breakdown_markdown(result, breakdown), ""]
         names.append("breakdown.csv")
     paths = {name: out / name for name in names}

@@ -89,6 +89,29 @@ def pose_pair_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def family_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Supervision shards of four shapes of two shape families, split by family, all test."""
+    root = tmp_path_factory.mktemp("families")
+    meshes = root / "meshes"
+    meshes.mkdir()
+    shapes = {"bars": lambda i: trimesh.creation.capsule(height=1.0 + 0.3 * i, radius=0.25,
+                                                          count=[10, 10]),
+              "blocks": lambda i: trimesh.creation.box((1.0, 0.5 + 0.2 * i, 0.4))}
+    rows = []
+    for family, make in shapes.items():
+        for i in range(2):
+            subject = f"{family}-{i}"
+            make(i).export(meshes / f"{subject}.ply")
+            rows.append({"file": f"{subject}.ply", "family": family, "subject": subject,
+                         "pose": "pose-00", "topology": subject})
+    pq.write_table(pa.Table.from_pylist(rows), meshes / "metadata.parquet")
+    run_datagen("supervise", "--meshes", str(meshes), "--out", str(root / "data"),
+                "--quality", "fast", "--split-by", "family", "--split-fractions", "0", "0", "1",
+                "--quiet")
+    return root / "data" / "supervision"
+
+
+@pytest.fixture(scope="module")
 def checkpoint(supervision_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny network trained for one step by the `train` command's entry point."""
     run = tmp_path_factory.mktemp("run")
@@ -162,6 +185,28 @@ def test_methods_are_tabled(supervision_dir: Path, tmp_path: Path) -> None:
         per_shape = list(csv.DictReader(handle))
     assert len(per_shape) == len(test_rows) * 2 * 2
     assert {row["deformations"] for row in per_shape} == {"2"}
+
+
+def test_the_shape_family_breakdown_adds_up_to_the_main_table(family_dir: Path,
+                                                              tmp_path: Path) -> None:
+    """Rows split by family carry their family into the report: one breakdown row per family,
+    whose shape-weighted mean is the main table's."""
+    config = EvalConfig(handle_counts=(4,), deformations=1, seed=0)
+    result = evaluate(family_dir, {BASELINE: BASELINES[BASELINE](SETTINGS)}, config,
+                      progress=False)
+    assert not result.failures
+    paths = write_tables(result, tmp_path)
+    with paths["table.csv"].open() as handle:
+        main = next(csv.DictReader(handle))
+    with paths["breakdown.csv"].open() as handle:
+        families = [r for r in csv.DictReader(handle) if r["subset"].startswith("shape_family")]
+    assert [r["subset"] for r in families] == ["shape_family=bars", "shape_family=blocks"]
+    shapes = [int(r["shapes_4"]) for r in families]
+    assert shapes == [2, 2] and int(main["shapes_4"]) == 4
+    pooled = sum(float(r["weight_l1_4"]) * n for r, n in zip(families, shapes, strict=True))
+    assert pooled / sum(shapes) == pytest.approx(float(main["weight_l1_4"]))
+    with paths["per_shape.csv"].open() as handle:
+        assert {r["shape_family"] for r in csv.DictReader(handle)} == {"bars", "blocks"}
 
 
 def test_main_methods_see_only_the_points(supervision_dir: Path) -> None:

@@ -14,6 +14,7 @@ from schemas.conventions import (
     full_laplacian,
     keyed_rng,
     label_scales,
+    shape_family,
     to_unit_sphere,
     upper_triangle,
 )
@@ -78,3 +79,10 @@ def test_keyed_rng_depends_on_seed_and_keys_only():
     np.testing.assert_array_equal(first, keyed_rng(3, "abc", "cameras").random(4))
     assert not np.array_equal(first, keyed_rng(3, "abc", "lights").random(4))
     assert not np.array_equal(first, keyed_rng(4, "abc", "cameras").random(4))
+
+
+def test_shape_family_is_read_only_from_a_family_split_key():
+    assert shape_family("quadrupeds/quadrupeds-0003", "quadrupeds-0003") == "quadrupeds"
+    assert shape_family("subject-0001", "subject-0001") is None
+    assert shape_family("bodies/subject-0001/pose-00.ply", "subject-0001") is None
+    assert shape_family("a/b", None) is None
