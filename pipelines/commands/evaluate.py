@@ -73,8 +73,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     settings = solver_settings(args)
     config = EvalConfig(handle_counts=tuple(args.handles), deformations=args.deformations,
                         seed=args.seed, max_shapes=args.max_shapes, split=args.split,
-                        displacement=args.displacement, detail_shapes=args.figures,
-                        solver=settings)
+                        families=tuple(args.families), displacement=args.displacement,
+                        detail_shapes=args.figures, solver=settings)
     methods = _methods(args, settings)
     start = time.perf_counter()
     cache = WeightCache(args.cache) if args.cache is not None else None
@@ -120,6 +120,9 @@ def add_evaluate(commands: argparse._SubParsersAction) -> None:
                         "true M^-1, true L with the learned M^-1 (needs --checkpoint)")
     parser.add_argument("--max-shapes", type=int, default=None,
                         help="evaluate only N shapes, spread evenly over the split")
+    parser.add_argument("--families", nargs="+", default=[], metavar="NAME",
+                        help="evaluate only shapes of these shape families (shards supervised "
+                        "with --split-by family); default: every shape")
     parser.add_argument("--cache", type=Path, default=None,
                         help="folder where the baselines keep their weights per shape, so a "
                         "rerun (another checkpoint, more rows) recomputes only the network's")

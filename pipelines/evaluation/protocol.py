@@ -75,6 +75,9 @@ class EvalConfig:
         that every subject contributes (all when None).
     split
         Which split of the shards to evaluate.
+    families
+        Evaluate only rows of these shape families (rows split by family,
+        `schemas.conventions.shape_family`); every row when empty.
     displacement
         Largest random smooth handle displacement, as a fraction of the handles' bounding-box
         diagonal.
@@ -89,6 +92,7 @@ class EvalConfig:
     seed: int = 0
     max_shapes: int | None = None
     split: str = "test"
+    families: tuple[str, ...] = ()
     displacement: float = 0.1
     detail_shapes: int = 2
     solver: SolverSettings = SolverSettings()
@@ -365,6 +369,13 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
     refs = list(index_shards(directory, config.split).refs)
     if not refs:
         raise ValueError(f"{directory} holds no {config.split!r} rows to evaluate")
+    if config.families:
+        present = sorted({r.family for r in refs} - {None})
+        refs = [r for r in refs if r.family in config.families]
+        if not refs:
+            raise ValueError(f"{directory} holds no {config.split!r} rows of the families "
+                             f"{', '.join(config.families)} (its families: "
+                             f"{', '.join(present) or 'none; supervise with --split-by family'})")
     chosen = spread(refs, config.max_shapes)
     too_small = [r.mesh_id for r in chosen if r.n_points <= max(config.handle_counts)]
     if too_small:

@@ -207,6 +207,13 @@ def test_the_shape_family_breakdown_adds_up_to_the_main_table(family_dir: Path,
     assert pooled / sum(shapes) == pytest.approx(float(main["weight_l1_4"]))
     with paths["per_shape.csv"].open() as handle:
         assert {r["shape_family"] for r in csv.DictReader(handle)} == {"bars", "blocks"}
+    bars = evaluate(family_dir, {BASELINE: BASELINES[BASELINE](SETTINGS)},
+                    dataclasses.replace(config, families=("bars",)), progress=False)
+    assert bars.shapes == ["bars-0", "bars-1"]
+    with pytest.raises(ValueError, match="no 'test' rows of the families robots .its "
+                                         "families: bars, blocks"):
+        evaluate(family_dir, {}, dataclasses.replace(config, families=("robots",)),
+                 progress=False)
 
 
 def test_main_methods_see_only_the_points(supervision_dir: Path) -> None:
