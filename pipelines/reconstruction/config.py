@@ -125,9 +125,8 @@ class ReconTrainConfig(_JsonConfig):
     views
         "orthographic": train on the orthographic views only (the inference camera); "all".
     max_elevation
-        Train and validate on cameras within this many degrees of the horizon only: a camera
-        far above or below makes the depth trend over the whole object depend on an elevation
-        the image barely shows.
+        Train and validate on cameras within this many degrees of the horizon only (the views
+        a photograph taken at about the object's height gives).
     shuffle_buffer
         Views in the streaming shuffle buffer.
     seed
