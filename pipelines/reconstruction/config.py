@@ -101,7 +101,31 @@ class ReconModelConfig(_JsonConfig):
 
 
 @dataclass(frozen=True)
-class ReconTrainConfig(_JsonConfig):
+class _ViewRun(_JsonConfig):
+    """What both reconstructors' runs share: which views they train on, how crops are
+    jittered, the shuffle buffer, the seed and the starting weights (see `ReconTrainConfig`'s
+    attributes)."""
+
+    crop_jitter: float = field(default=0.05, metadata=option(
+        "random scale and shift of training crops, share of the box side"))
+    views: str = field(default="orthographic", metadata=option(
+        "views to train on", choices=VIEW_FILTERS))
+    max_elevation: float = field(default=90.0, metadata=option(
+        "train on cameras within this many degrees of the horizon only"))
+    shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
+    seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
+    init: str = field(default="", metadata=option(
+        "start from this reconstructor checkpoint's weights (fine-tuning; same model config)"))
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.crop_jitter < 0.5:
+            raise ValueError("crop_jitter must lie in [0, 0.5)")
+        if self.views not in VIEW_FILTERS:
+            raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
+
+
+@dataclass(frozen=True)
+class ReconTrainConfig(_ViewRun):
     """Everything besides the architecture that changes what a `train recon` run learns.
 
     Attributes
@@ -146,25 +170,12 @@ class ReconTrainConfig(_JsonConfig):
     surface_points: int = field(default=5000, metadata=option("texture points per view"))
     surface_jitter: float = field(default=0.01, metadata=option(
         "texture point offset sigma in bounding radii"))
-    crop_jitter: float = field(default=0.05, metadata=option(
-        "random scale and shift of training crops, share of the box side"))
     lambda_texture: float = field(default=1.0, metadata=option("weight of the texture L1"))
-    views: str = field(default="orthographic", metadata=option(
-        "views to train on", choices=VIEW_FILTERS))
-    max_elevation: float = field(default=90.0, metadata=option(
-        "train on cameras within this many degrees of the horizon only"))
-    shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
-    seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
-    init: str = field(default="", metadata=option(
-        "start from this reconstructor checkpoint's weights (fine-tuning; same model config)"))
 
     def __post_init__(self) -> None:
         if min(self.epochs, self.batch_size, self.query_points, self.surface_points) < 1:
             raise ValueError("epochs, batch_size and the point counts must be at least 1")
-        if not 0.0 <= self.crop_jitter < 0.5:
-            raise ValueError("crop_jitter must lie in [0, 0.5)")
-        if self.views not in VIEW_FILTERS:
-            raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
+        super().__post_init__()
 
 
 @dataclass(frozen=True)
@@ -213,7 +224,7 @@ class LayeredModelConfig(_JsonConfig):
 
 
 @dataclass(frozen=True)
-class LayeredTrainConfig(_JsonConfig):
+class LayeredTrainConfig(_ViewRun):
     """What a layered-reconstructor run learns with.
 
     Attributes
@@ -236,8 +247,6 @@ class LayeredTrainConfig(_JsonConfig):
     lr: float = field(default=2e-3, metadata=option("Adam's initial learning rate"))
     weight_decay: float = field(default=0.0, metadata=option("Adam's L2 penalty"))
     grad_clip: float = field(default=1.0, metadata=option("max gradient norm (0: off)"))
-    crop_jitter: float = field(default=0.05, metadata=option(
-        "random scale and shift of training crops, share of the box side"))
     occluded_weight: float = field(default=3.0, metadata=option(
         "depth L1 weight of layers 2..K relative to layer 1"))
     lambda_hit: float = field(default=1.0, metadata=option("weight of the hit BCE"))
@@ -247,22 +256,11 @@ class LayeredTrainConfig(_JsonConfig):
     lambda_albedo: float = field(default=0.5, metadata=option("weight of the albedo L1"))
     chamfer_points: int = field(default=1024, metadata=option(
         "points per view in the Chamfer term"))
-    views: str = field(default="orthographic", metadata=option(
-        "views to train on", choices=VIEW_FILTERS))
-    max_elevation: float = field(default=90.0, metadata=option(
-        "train on cameras within this many degrees of the horizon only"))
-    shuffle_buffer: int = field(default=64, metadata=option("views in the shuffle buffer"))
-    seed: int = field(default=0, metadata=option("seed of initialization and data draws"))
-    init: str = field(default="", metadata=option(
-        "start from this reconstructor checkpoint's weights (fine-tuning; same model config)"))
 
     def __post_init__(self) -> None:
         if min(self.epochs, self.batch_size, self.chamfer_points) < 1:
             raise ValueError("epochs, batch_size and chamfer_points must be at least 1")
-        if not 0.0 <= self.crop_jitter < 0.5:
-            raise ValueError("crop_jitter must lie in [0, 0.5)")
-        if self.views not in VIEW_FILTERS:
-            raise ValueError(f"views must be one of {VIEW_FILTERS}, not {self.views!r}")
+        super().__post_init__()
 
 
 LAYERED_PRESETS: dict[str, tuple[LayeredModelConfig, LayeredTrainConfig]] = {
