@@ -84,3 +84,25 @@ def add_tet_cache_option(parser: argparse.ArgumentParser) -> None:
                         "by content hash (fTetWild is not deterministic: commands that share "
                         "this folder give the same image for the same input; default: none "
                         "kept)")
+
+
+# Points held at each handle's weight in image deformation (`handle_regions`): a few, because
+# the learned Laplacian of a reconstruction can tie a single point to its neighbours by almost
+# nothing, and a handle on such a point then moves nothing but itself (issue 22).
+IMAGE_HANDLE_PIN = 4
+
+
+def add_pin_option(parser: argparse.ArgumentParser) -> None:
+    """--pin: how many reconstructed points each image handle holds at its weight."""
+    parser.add_argument("--pin", type=int, default=IMAGE_HANDLE_PIN,
+                        help="points each handle holds at its weight: the one under it and the "
+                        f"nearest others (default {IMAGE_HANDLE_PIN}; 1 is a point handle, as in "
+                        "the benchmarks); more than one keeps a handle from moving only itself "
+                        "where the learned Laplacian barely connects its point")
+
+
+def pin_count(args: argparse.Namespace) -> int:
+    """--pin, checked."""
+    if args.pin < 1:
+        raise ValueError(f"--pin must be at least 1, got {args.pin}")
+    return args.pin

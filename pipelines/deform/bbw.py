@@ -4,6 +4,8 @@ For each handle h, libigl's `bbw` solves
 
     min_w  1/2 w^T A w   s.t.  0 <= w <= 1,  w = 1 at h's vertex,  w = 0 at the other handles,
 
+(a handle may pin a region of vertices instead of one: `regions`)
+
 and the rows of the weight matrix are then divided by their sums (partition of unity by
 normalization). libigl builds A = L M^-1 L from a tet mesh (cotangent L, barycentric mass M);
 here A is given, so the same code serves ground-truth and predicted operators.
@@ -22,6 +24,7 @@ behind the choices.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,7 +69,8 @@ class BBWSolution:
 
 def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
                 max_iter: int = 100, workers: int | None = None,
-                settings: BBWSettings = DEFAULT_SETTINGS) -> np.ndarray:
+                settings: BBWSettings = DEFAULT_SETTINGS,
+                regions: Sequence[np.ndarray] | None = None) -> np.ndarray:
     """Bounded biharmonic weights with rows normalized to sum to one.
 
     Parameters
@@ -78,13 +82,16 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     max_iter : most interior-point steps per handle.
     workers : processes to spread the handles over (see `solve_bbw`).
     settings : the solver's tuned knobs.
+    regions : optional [h] disjoint vertex arrays, regions[k] holding handles[k]: the vertices
+        pinned at handle k's weight (see `solve_bbw`).
 
     Returns
     -------
-    [n, h] weights in [0, 1] with unit row sums; column k equals 1 at handles[k].
+    [n, h] weights in [0, 1] with unit row sums; column k equals 1 at handles[k] (and on
+    regions[k]).
     """
     raw = solve_bbw(A, handles, tol=tol, max_iter=max_iter, workers=workers,
-                    settings=settings).weights
+                    settings=settings, regions=regions).weights
     sums = raw.sum(axis=1, keepdims=True)
     if np.any(sums <= 0):
         raise BBWConvergenceError("some vertices got zero weight from every handle; "
@@ -93,13 +100,15 @@ def bbw_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
 
 
 def handle_part_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
-                        max_iter: int = 100, workers: int | None = None) -> np.ndarray:
+                        max_iter: int = 100, workers: int | None = None,
+                        regions: Sequence[np.ndarray] | None = None) -> np.ndarray:
     """Lenient `bbw_weights` for predicted operators on reconstructions.
 
     The connected parts of A that hold no handle (a reconstruction's floating debris, which no
     handle moves) get zero rows. A vertex that every handle's weight misses inside a part (a
     learned L can leave a point's row all but empty, so that A couples it to its neighbours by
     nothing above eps) takes the weights of the nearest vertex, in A's graph, that has some.
+    `regions` are pinned as in `solve_bbw`, less their vertices outside their handle's part.
     """
     A = sp.csr_matrix(A)
     handles = np.asarray(handles)
@@ -108,7 +117,11 @@ def handle_part_weights(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     ids = np.flatnonzero(kept)
     local = np.cumsum(kept) - 1
     kept_A = A[ids][:, ids]
-    raw = solve_bbw(kept_A, local[handles], tol=tol, max_iter=max_iter, workers=workers).weights
+    local_regions = None if regions is None else [
+        local[np.asarray(region)[part[region] == part[handle]]]
+        for handle, region in zip(handles, regions, strict=True)]
+    raw = solve_bbw(kept_A, local[handles], tol=tol, max_iter=max_iter, workers=workers,
+                    regions=local_regions).weights
     raw = _borrow_missing_weights(kept_A, raw)
     weights = np.zeros((A.shape[0], len(handles)))
     weights[ids] = raw / raw.sum(axis=1, keepdims=True)
@@ -131,7 +144,8 @@ def _borrow_missing_weights(A: sp.csr_matrix, raw: np.ndarray) -> np.ndarray:
 
 def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
               max_iter: int = 100, workers: int | None = None,
-              settings: BBWSettings = DEFAULT_SETTINGS) -> BBWSolution:
+              settings: BBWSettings = DEFAULT_SETTINGS,
+              regions: Sequence[np.ndarray] | None = None) -> BBWSolution:
     """Solve libigl's per-handle BBW quadratic programs (no normalization).
 
     A handle has converged when the extrapolated weights changed by at most `tol` in the last
@@ -144,6 +158,9 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     run on when there are at least `settings.parallel_min_free` free vertices, and one process
     otherwise. The weights do not depend on it.
 
+    With `regions` ([h] disjoint vertex arrays, regions[k] holding handles[k]), every vertex
+    of regions[k] is held at 1 in handle k's problem and at 0 in the others'.
+
     Raises
     ------
     ValueError : malformed input, or A not positive definite on the free vertices.
@@ -151,8 +168,9 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
     """
     A, handles = _validated(A, handles, tol, max_iter, workers)
     n, count = A.shape[0], len(handles)
-    free = np.setdiff1d(np.arange(n), handles)
-    A_ff, coupling = free_problem(A, handles, free)
+    pinned, owner = _pinned(handles, regions, n)
+    free = np.setdiff1d(np.arange(n), pinned)
+    A_ff, coupling = free_problem(A, pinned, free, owner)
     if workers is None:
         workers = usable_cpus() if len(free) >= settings.parallel_min_free else 1
     x, iterations, residual, converged = solve_handles(A_ff, coupling, tol, max_iter,
@@ -163,7 +181,7 @@ def solve_bbw(A: sp.spmatrix, handles: np.ndarray, tol: float = 1e-5,
                                   "interior-point steps; raise max_iter or tol")
     weights = np.zeros((n, count))
     weights[free] = x.T
-    weights[handles, np.arange(count)] = 1.0
+    weights[pinned, owner] = 1.0
     return BBWSolution(weights=weights, iterations=iterations, residual=residual)
 
 
@@ -197,9 +215,32 @@ def _validated(A: sp.spmatrix, handles: np.ndarray, tol: float, max_iter: int,
     return A, handles.astype(np.int64)
 
 
-def free_problem(A: sp.csr_matrix, handles: np.ndarray,
-                 free: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
-    """A_FF and the handle coupling A_FH, scaled so the mean diagonal is one.
+def _pinned(handles: np.ndarray, regions: Sequence[np.ndarray] | None,
+            n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The pinned vertices and the handle each is pinned to (the handles alone without
+    regions)."""
+    if regions is None:
+        return handles, np.arange(len(handles))
+    if len(regions) != len(handles):
+        raise ValueError(f"{len(regions)} regions for {len(handles)} handles")
+    regions = [np.asarray(region, dtype=np.int64).ravel() for region in regions]
+    pinned = np.concatenate(regions)
+    owner = np.repeat(np.arange(len(handles)), [len(region) for region in regions])
+    if pinned.min() < 0 or pinned.max() >= n:
+        raise ValueError(f"region vertices must lie in [0, {n})")
+    if np.unique(pinned).size != pinned.size:
+        raise ValueError("handle regions must be disjoint")
+    if not all(handle in region for handle, region in zip(handles, regions, strict=True)):
+        raise ValueError("each region must hold its own handle")
+    if pinned.size == n:
+        raise ValueError("every vertex is pinned: nothing to solve")
+    return pinned, owner
+
+
+def free_problem(A: sp.csr_matrix, pinned: np.ndarray, free: np.ndarray,
+                 owner: np.ndarray | None = None) -> tuple[sp.csr_matrix, np.ndarray]:
+    """A_FF and the handle coupling A_FP B, scaled so the mean diagonal is one; B [p, h] is
+    one where pinned vertex p belongs to handle h (`owner`; without it, p is handle p).
 
     Scaling A does not change the minimizer; it makes the tolerances scale-free.
     """
@@ -208,5 +249,8 @@ def free_problem(A: sp.csr_matrix, handles: np.ndarray,
     scale = A_ff.diagonal().mean()
     if not scale > 0:
         raise ValueError("A has no positive diagonal on the free vertices")
-    coupling = rows[:, handles].toarray() / scale
+    coupling = rows[:, pinned].toarray()
+    if owner is not None:
+        coupling = coupling @ np.eye(owner.max() + 1)[owner]
+    coupling = coupling / scale
     return (A_ff / scale).tocsr(), coupling

@@ -86,3 +86,33 @@ def handle_vertices(vertices: np.ndarray, handle_points: np.ndarray) -> np.ndarr
         chosen[k] = next(int(v) for v in row if int(v) not in taken)
         taken.add(int(chosen[k]))
     return chosen
+
+
+def handle_regions(vertices: np.ndarray, handle_points: np.ndarray, size: int) -> list[np.ndarray]:
+    """Per handle, the `size` vertices held together at its weight: its own vertex (see
+    `handle_vertices`) first, then the nearest vertices to its point that no handle took.
+
+    Pinning a small region instead of one vertex keeps a handle's weight from vanishing when a
+    predicted operator ties that one vertex to its neighbours by almost nothing. Regions are
+    disjoint; a region is smaller than `size` only where there are not enough free vertices.
+    """
+    if size < 1:
+        raise ValueError("a handle region holds at least one vertex")
+    chosen = handle_vertices(vertices, handle_points)
+    count = len(chosen)
+    reach = min(len(vertices), size * count)
+    _, near = cKDTree(vertices).query(handle_points, reach)
+    near = np.asarray(near).reshape(count, reach)
+    # Greedy in handle order, as `handle_vertices` (no library does this).
+    taken = set(chosen.tolist())
+    regions = []
+    for k, row in enumerate(near):
+        extra = []
+        for v in row.tolist():
+            if len(extra) == size - 1:
+                break
+            if v not in taken:
+                extra.append(v)
+                taken.add(v)
+        regions.append(np.array([chosen[k], *extra], dtype=np.int64))
+    return regions

@@ -13,10 +13,12 @@ from tqdm import tqdm
 from datagen.geometry import PRESETS
 from pipelines.command_flags import (
     add_model_options,
+    add_pin_option,
     add_reconstruction_options,
     add_render_inputs,
     add_run_options,
     add_tet_cache_option,
+    pin_count,
     solver_settings,
 )
 from pipelines.evaluation.baselines import BaselineFailure
@@ -53,9 +55,10 @@ def _deform_image(args: argparse.Namespace) -> int:
         checkpoint = require_model(args.checkpoint, "Laplacian network")
         model, _ = load_model(checkpoint, args.device)
         solver = partial(learned_solver, model=model, inference=inference_settings(checkpoint),
-                         settings=settings)
+                         settings=settings, pin=pin_count(args))
     else:
-        solver = partial(marching_cubes_solver, settings=settings, cache_dir=args.tet_cache)
+        solver = partial(marching_cubes_solver, settings=settings, cache_dir=args.tet_cache,
+                         pin=pin_count(args))
     recon_model = load_reconstructor(recon_path)
     # leave=False: the bar clears itself, so an error stays one line.
     bar = tqdm(total=4 + frames, desc="deform-image", unit="stage", disable=args.quiet,
@@ -128,6 +131,7 @@ def add_deform_image(commands: argparse._SubParsersAction) -> None:
                         "tetrahedralized (fTetWild) with libigl's cotangent Laplacian")
     add_reconstruction_options(parser)
     add_tet_cache_option(parser)
+    add_pin_option(parser)
     add_run_options(parser)
     parser.set_defaults(func=_deform_image)
 

@@ -4,12 +4,14 @@ cloud, as the evaluator gives) with a sample of its surface to reconstruct from.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
 
 from pipelines.deform.bbw import BBWConvergenceError
-from pipelines.deform.handles import farthest_point_handles, handle_vertices
+from pipelines.deform.handles import farthest_point_handles, handle_regions, handle_vertices
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets, tet_interpolation
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
@@ -72,6 +74,22 @@ def test_reconstruction_weights_on_a_volumetric_cloud(method: str, volume_points
                                                       points: np.ndarray) -> None:
     tets = reconstruct_tets(volume_points, points, method)
     assert_falls_along_height(volume_points, tets.weights(poles(volume_points), tol=1e-6))
+
+
+def test_pinned_tet_vertices_hold_their_handles_weight(volume_points: np.ndarray,
+                                                      points: np.ndarray) -> None:
+    """With pin=6 each handle holds its 6 nearest tet vertices at 1: query points placed on
+    those vertices read exactly 1, and the weights still fall along the capsule."""
+    tets = reconstruct_tets(volume_points, points, "marching_cubes")
+    query = np.vstack([volume_points, tets.vertices])
+    found, bary = tet_interpolation(query, tets.vertices, tets.tets)
+    tets = dataclasses.replace(tets, points=query, point_tets=found, point_bary=bary)
+    handles = poles(volume_points)
+    weights = tets.weights(handles, tol=1e-6, pin=6)
+    assert_falls_along_height(volume_points, weights[:len(volume_points)])
+    for k, region in enumerate(handle_regions(tets.vertices, query[handles], 6)):
+        assert len(region) == 6
+        np.testing.assert_allclose(weights[len(volume_points) + region, k], 1.0, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", sorted(LAPLACIANS))

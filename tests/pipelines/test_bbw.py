@@ -22,7 +22,7 @@ from pipelines.deform.bbw import (
 )
 from pipelines.deform.bbw_support import cleaned_gradient, grown, under_a_lobe, wants_weight
 from pipelines.deform.bbw_workers import _preloaded
-from pipelines.deform.handles import farthest_point_handles
+from pipelines.deform.handles import farthest_point_handles, handle_regions
 from pipelines.deform.shifted_cholesky import ShiftedCholesky
 from tests.benchmarks.bench_bbw import tight_reference
 from tests.fixtures.tetmesh import biharmonic_energy, capsule_tets
@@ -165,6 +165,33 @@ def test_rejects_bad_inputs(problem) -> None:
         bbw_weights(A, np.array([A.shape[0]]))
     with pytest.raises(ValueError, match="workers"):
         bbw_weights(A, handles, workers=0)
+
+
+def test_a_region_is_pinned_like_its_handle(mesh: tuple[np.ndarray, np.ndarray], problem) -> None:
+    """Each handle holding its 3 nearest vertices: igl.bbw with those vertices as boundary
+    conditions of the handle solves the same problems."""
+    V, T = mesh
+    A, handles = problem
+    regions = handle_regions(V, V[handles], 3)
+    pinned = np.concatenate(regions)
+    owner = np.repeat(np.arange(HANDLES), [len(region) for region in regions])
+    reference = igl.bbw(V, T, pinned, np.eye(HANDLES)[owner])
+    ours = solve_bbw(A, handles, workers=1, regions=regions).weights
+    np.testing.assert_array_equal(ours[pinned], np.eye(HANDLES)[owner])
+    assert np.abs(normalized(ours) - normalized(reference)).max() < DEFAULT_TOL_ERROR
+    singletons = solve_bbw(A, handles, workers=1, regions=[[h] for h in handles]).weights
+    np.testing.assert_array_equal(singletons, solve_bbw(A, handles, workers=1).weights)
+
+
+def test_bad_regions_are_rejected(problem) -> None:
+    A, handles = problem
+    others = [h for h in range(A.shape[0]) if h not in handles]
+    with pytest.raises(ValueError, match="disjoint"):
+        solve_bbw(A, handles[:2], regions=[[handles[0], others[0]], [handles[1], others[0]]])
+    with pytest.raises(ValueError, match="its own handle"):
+        solve_bbw(A, handles[:2], regions=[[others[0]], [handles[1]]])
+    with pytest.raises(ValueError, match="regions for"):
+        solve_bbw(A, handles[:2], regions=[[handles[0]]])
 
 
 def test_a_part_without_handle_is_reported() -> None:

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from datagen.geometry import InputError, TetParams, tet_operators
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
-from pipelines.deform.handles import handle_vertices
+from pipelines.deform.handles import handle_regions
 from pipelines.evaluation.baselines import BaselineFailure, as_points
 from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 from pipelines.inference.assemble import energy_matrix
@@ -62,10 +62,11 @@ class TetReconstruction:
     point_bary: np.ndarray
 
     def weights(self, handles: np.ndarray, tol: float = 1e-5, max_iter: int = 100,
-                workers: int | None = None) -> np.ndarray:
+                workers: int | None = None, pin: int = 1) -> np.ndarray:
         """BBW weights [n, h] on the input points for handles given as point indices.
 
-        Each handle becomes its nearest tet vertex (see `handle_vertices`). Only the connected
+        Each handle becomes its nearest tet vertex (see `handle_vertices`), pinned with the
+        `pin` - 1 tet vertices nearest its point (see `handle_regions`). Only the connected
         components of the tet mesh that hold a handle are solved (floating debris of the
         reconstruction has no handle and no weights); a point whose tet lies in a dropped
         component is interpolated in the nearest tet of a kept one. Rows sum to one.
@@ -74,13 +75,16 @@ class TetReconstruction:
         if len(handles) > len(self.vertices):
             raise BaselineFailure(self.method, f"the tet mesh has {len(self.vertices)} vertices, "
                                                f"fewer than the {len(handles)} handles")
-        chosen = handle_vertices(self.vertices, self.points[handles])
+        regions = handle_regions(self.vertices, self.points[handles], pin)
+        chosen = np.array([region[0] for region in regions])
         kept = np.isin(self.component, self.component[chosen])
         kept_ids = np.flatnonzero(kept)
         local = np.cumsum(kept) - 1
+        local_regions = [local[region[self.component[region] == self.component[region[0]]]]
+                         for region in regions]
         try:
             kept_weights = bbw_weights(self.energy[kept_ids][:, kept_ids], local[chosen], tol,
-                                       max_iter, workers)
+                                       max_iter, workers, regions=local_regions)
         except (ValueError, BBWConvergenceError) as err:
             raise BaselineFailure(self.method, f"BBW failed on its tet mesh: {err}") from err
         vertex_weights = np.zeros((len(self.vertices), len(handles)))

@@ -15,9 +15,11 @@ from pathlib import Path
 
 from pipelines.command_flags import (
     add_model_options,
+    add_pin_option,
     add_reconstruction_options,
     add_run_options,
     add_tet_cache_option,
+    pin_count,
     solver_settings,
 )
 from pipelines.image.edit.app import DEFAULT_MAX_UPLOAD_MB, MEGABYTE, build_app
@@ -44,8 +46,9 @@ def model_pipeline(args: argparse.Namespace, tet_cache: Path) -> Pipeline:
 
     return Pipeline(rebuild, {
         LEARNED: partial(learned_solver, model=model, inference=inference_settings(checkpoint),
-                         settings=settings),
-        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings, cache_dir=tet_cache),
+                         settings=settings, pin=pin_count(args)),
+        MARCHING_CUBES: partial(marching_cubes_solver, settings=settings, cache_dir=tet_cache,
+                                pin=pin_count(args)),
     })
 
 
@@ -91,7 +94,7 @@ def reproduce_flags(args: argparse.Namespace, parser: argparse.ArgumentParser) -
     """The deform-image flags of every shared setting that is not at its default."""
     flags = []
     for name in ("recon", "checkpoint", "resolution", "tet_quality", "tet_cache", "eps",
-                 "bbw_tol"):
+                 "bbw_tol", "pin"):
         value = getattr(args, name)
         if value != parser.get_default(name):
             flags += [f"--{name.replace('_', '-')}", str(value)]
@@ -157,5 +160,6 @@ def add_edit(commands: argparse._SubParsersAction) -> None:
     add_model_options(parser)
     add_reconstruction_options(parser)
     add_tet_cache_option(parser)
+    add_pin_option(parser)
     add_run_options(parser, quiet=False)
     parser.set_defaults(func=_edit, parser=parser)

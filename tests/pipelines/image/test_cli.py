@@ -49,6 +49,7 @@ def test_user_errors_are_one_line(files: dict[str, Path], tmp_path: Path,
     cases = [
         (_args(files, *models, image="rgb.png"), "has no alpha channel; give the object's mask"),
         (_args(files, *models, "--frames", "0"), "--frames must be at least 1"),
+        (_args(files, *models, "--pin", "0"), "--pin must be at least 1"),
         (_args(files, *models) + ["--targets", str(tmp_path / "short.txt")],
          "has 1 lines but there are 5 handles"),
         (_args(files, *models) + ["--handles", str(tmp_path / "off.txt"),

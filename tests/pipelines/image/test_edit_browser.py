@@ -160,13 +160,6 @@ def _download(page, button: str, folder: Path) -> Path:  # noqa: ANN001
     return path
 
 
-# Still flaky on a clean clone: fTetWild's nondeterministic tets of the capsule cross give the
-# learned operator points it leaves all but unconnected. BBW no longer fails on them (they
-# borrow a neighbour's weights), but in 1 of 3 clean-clone runs the drag then changed only 2%
-# of the pixels near the dragged handle (10% expected). It still runs in CI; find why the top
-# handle's weights vanish on those tets (issue 22 note), then remove this mark.
-@pytest.mark.xfail(strict=False, reason="the learned weights of some fTetWild outputs of the "
-                   "capsule cross barely move the dragged handle's pixels (issue 22 note)")
 def test_edit_an_image_in_the_browser(server: Server, page, tmp_path: Path) -> None:  # noqa: ANN001
     assert page.evaluate("() => !!document.createElement('canvas').getContext('webgl2')")
     page.set_input_files("#file", str(server.image))

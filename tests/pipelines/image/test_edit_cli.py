@@ -43,7 +43,7 @@ def test_serves_the_page_and_the_given_image(tmp_path: Path) -> None:
     image = tmp_path / "given.png"
     Image.fromarray(np.full((16, 16, 3), 200, np.uint8)).save(image)
     process = subprocess.Popen([sys.executable, "-m", "pipelines.cli", "edit", str(image),
-                                "--port", "0", "--resolution", "32"], cwd=REPO,
+                                "--port", "0", "--resolution", "32", "--pin", "2"], cwd=REPO,
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         line = process.stdout.readline()
@@ -52,7 +52,8 @@ def test_serves_the_page_and_the_given_image(tmp_path: Path) -> None:
         with httpx2.Client(base_url=found[1], timeout=30) as client:
             assert "popout edit" in client.get("/").text
             assert client.get("/api/startup").json() == {"image": True, "mask": False,
-                                                         "flags": ["--resolution", "32"]}
+                                                         "flags": ["--resolution", "32",
+                                                                   "--pin", "2"]}
             assert client.get("/api/startup/image").content == image.read_bytes()
             assert client.get("/api/startup/mask").status_code == 404
         process.send_signal(signal.SIGINT)
