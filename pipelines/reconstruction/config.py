@@ -235,9 +235,10 @@ class LayeredTrainConfig(_ViewRun):
     occluded_weight
         Weight of the depth L1 on layers 2..K relative to layer 1 (PeeledHuman weights hidden
         layers up: they are the ones a silhouette does not explain).
-    lambda_hit, lambda_gradient, lambda_chamfer, lambda_albedo
+    lambda_hit, lambda_gradient, lambda_chamfer, lambda_albedo, lambda_relief
         Weights of the hit BCE, the L1 on depth gradients, the Chamfer distance between
-        back-projected predicted and true layer points, and the albedo L1.
+        back-projected predicted and true layer points, the albedo L1, and the depth L1 less
+        each view's best-fitting plane.
     chamfer_points
         Points per view drawn for the Chamfer term.
     """
@@ -254,6 +255,8 @@ class LayeredTrainConfig(_ViewRun):
         "weight of the depth-gradient L1"))
     lambda_chamfer: float = field(default=1.0, metadata=option("weight of the Chamfer term"))
     lambda_albedo: float = field(default=0.5, metadata=option("weight of the albedo L1"))
+    lambda_relief: float = field(default=0.0, metadata=option(
+        "weight of the depth L1 less each view's best plane (blind to its tilt and offset)"))
     chamfer_points: int = field(default=1024, metadata=option(
         "points per view in the Chamfer term"))
 

@@ -8,7 +8,10 @@ Terms, each a mean over what it is defined on:
 - chamfer: symmetric Chamfer distance between back-projected predicted and true layer points
   (all layers of a view together; predicted points where the truth hits), which lets a layer
   match a surface a pixel away instead of averaging across depth jumps;
-- albedo: L1 on the layers' albedo where the truth hits.
+- albedo: L1 on the layers' albedo where the truth hits;
+- relief: the depth L1 after removing from every layer of a view the plane (a x + b y + c) that
+  best fits its front layer's error: blind to how the view is tilted and offset in depth, which
+  an orthographic image barely shows, so that the error of the relief is not drowned by it.
 """
 
 from __future__ import annotations
@@ -52,6 +55,23 @@ def chamfer(predicted: Tensor, truth: Tensor, valid: Tensor, count: int,
     return torch.stack(distances).mean() / 2 if distances else predicted.sum() * 0.0
 
 
+def plane_free(residual: Tensor, valid: Tensor) -> Tensor:
+    """Depth residuals (B, K, S, S) less, per view, the least-squares plane of the front
+    layer's residual where it is `valid` (B, K, S, S)."""
+    size = residual.shape[-1]
+    axis = (torch.arange(size, dtype=residual.dtype, device=residual.device) + 0.5) * (
+        2.0 / size) - 1
+    y, x = torch.meshgrid(axis, axis, indexing="ij")
+    basis = torch.stack([x, y, torch.ones_like(x)]).reshape(3, -1)
+    front = valid[:, 0].reshape(len(residual), -1)
+    normal = torch.einsum("bn,in,jn->bij", front, basis, basis)
+    normal = normal + 1e-6 * torch.eye(3, dtype=residual.dtype, device=residual.device)
+    moment = torch.einsum("bn,in,bn->bi", front, basis, residual[:, 0].reshape(len(residual), -1))
+    coefficients = torch.linalg.solve(normal, moment)
+    plane = (coefficients @ basis).reshape(len(residual), 1, size, size)
+    return residual - plane
+
+
 def layer_loss(model: LayeredModel, batch: LayerBatch, config: LayeredTrainConfig,
                generator: torch.Generator | None = None) -> dict[str, Tensor]:
     """Loss terms of a batch (see the module docstring) and the hit IoU of the layers."""
@@ -72,10 +92,13 @@ def layer_loss(model: LayeredModel, batch: LayerBatch, config: LayeredTrainConfi
     distance = chamfer(layer_points(out.depth), layer_points(batch.depth), valid > 0,
                        config.chamfer_points, generator)
     albedo = _masked_mean((out.albedo - batch.albedo).abs().mean(dim=2), valid)
+    relief = _masked_mean(plane_free(out.depth - batch.depth, valid).abs(), valid * weight)
     total = (depth + config.lambda_hit * hit + config.lambda_gradient * gradient
-             + config.lambda_chamfer * distance + config.lambda_albedo * albedo)
+             + config.lambda_chamfer * distance + config.lambda_albedo * albedo
+             + config.lambda_relief * relief)
     predicted, truth = out.hit_logits.detach() > 0, valid > 0.5
     union = (predicted | truth).sum()
     iou = (predicted & truth).sum() / union if union > 0 else torch.ones(())
     return {"loss": total, "loss_depth": depth, "loss_hit": hit, "loss_gradient": gradient,
-            "loss_chamfer": distance, "loss_albedo": albedo, "iou": iou.float()}
+            "loss_chamfer": distance, "loss_albedo": albedo, "loss_relief": relief,
+            "iou": iou.float()}

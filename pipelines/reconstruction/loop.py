@@ -100,7 +100,7 @@ RECIPES: dict[type, Recipe] = {
                              ("loss", "loss_occupancy", "loss_texture", "iou")),
     LayeredModelConfig: Recipe(LayeredModel, _layer_examples, layer_loss,
                                ("loss", "loss_depth", "loss_hit", "loss_gradient",
-                                "loss_chamfer", "loss_albedo", "iou")),
+                                "loss_chamfer", "loss_albedo", "loss_relief", "iou")),
 }
 
 
