@@ -4,11 +4,11 @@ For each handle h, libigl's `bbw` solves
 
     min_w  1/2 w^T A w   s.t.  0 <= w <= 1,  w = 1 at h's vertex,  w = 0 at the other handles,
 
-(a handle may pin a region of vertices instead of one: `regions`)
-
 and the rows of the weight matrix are then divided by their sums (partition of unity by
-normalization). libigl builds A = L M^-1 L from a tet mesh (cotangent L, barycentric mass M);
-here A is given, so the same code serves ground-truth and predicted operators.
+normalization). A handle may also pin a region of vertices instead of one (`regions`: 1 on all
+of them in its problem, 0 in the others'). libigl builds A = L M^-1 L from a tet mesh
+(cotangent L, barycentric mass M); here A is given, so the same code serves ground-truth and
+predicted operators.
 
 Method. Each handle's problem is a box-constrained convex QP on the non-handle vertices, solved
 by a primal-dual interior-point method (`interior_point`) rather than libigl's active set: on
