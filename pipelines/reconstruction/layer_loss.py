@@ -29,12 +29,19 @@ def _masked_mean(values: Tensor, weights: Tensor) -> Tensor:
     return (values * weights).sum() / weights.sum().clamp_min(1.0)
 
 
+def _pixel_grid(like: Tensor) -> tuple[Tensor, Tensor]:
+    """x and y (S, S) of the pixel centres of maps shaped like `like` (..., S, S), in [-1, 1]
+    as `grid_sample` with align_corners=False."""
+    size = like.shape[-1]
+    axis = (torch.arange(size, dtype=like.dtype, device=like.device) + 0.5) * (2.0 / size) - 1
+    y, x = torch.meshgrid(axis, axis, indexing="ij")
+    return x, y
+
+
 def layer_points(depth: Tensor) -> Tensor:
     """Normalized-frame points (B, K, S, S, 3) of depth layers (B, K, S, S) on the output grid
-    (pixel centres, x and y in [-1, 1] as `grid_sample` with align_corners=False)."""
-    size = depth.shape[-1]
-    axis = (torch.arange(size, dtype=depth.dtype, device=depth.device) + 0.5) * (2.0 / size) - 1
-    y, x = torch.meshgrid(axis, axis, indexing="ij")
+    (`_pixel_grid`)."""
+    x, y = _pixel_grid(depth)
     shape = depth.shape
     return torch.stack([x.expand(shape), y.expand(shape), depth], dim=-1)
 
@@ -59,9 +66,7 @@ def plane_free(residual: Tensor, valid: Tensor) -> Tensor:
     """Depth residuals (B, K, S, S) less, per view, the least-squares plane of the front
     layer's residual where it is `valid` (B, K, S, S)."""
     size = residual.shape[-1]
-    axis = (torch.arange(size, dtype=residual.dtype, device=residual.device) + 0.5) * (
-        2.0 / size) - 1
-    y, x = torch.meshgrid(axis, axis, indexing="ij")
+    x, y = _pixel_grid(residual)
     basis = torch.stack([x, y, torch.ones_like(x)]).reshape(3, -1)
     front = valid[:, 0].reshape(len(residual), -1)
     normal = torch.einsum("bn,in,jn->bij", front, basis, basis)
