@@ -32,6 +32,7 @@ sys.path.insert(0, str(REPO))
 os.environ.setdefault("ANNY_CACHE_DIR", str(REPO / ".cache/anny"))
 os.environ.setdefault("WARP_CACHE_PATH", str(REPO / ".cache/warp"))
 
+from pipelines.command_flags import IMAGE_HANDLE_PIN  # noqa: E402
 from pipelines.evaluation.methods import SolverSettings  # noqa: E402
 from pipelines.image.deformation import pose as draw_posed  # noqa: E402
 from pipelines.image.edit.app import FAST_PNG, build_app, png_bytes  # noqa: E402
@@ -52,7 +53,8 @@ from tests.pipelines.image.edit_fixtures import png  # noqa: E402
 
 
 def shipped_pipeline(tet_quality: str, tets: Path) -> Pipeline:
-    """`popout edit`'s pipeline with the shipped models and default solver settings."""
+    """`popout edit`'s pipeline with the shipped models and default solver settings (each
+    handle pinning `IMAGE_HANDLE_PIN` points, as the command does)."""
     recon_model = load_reconstructor(DEFAULT_RECON)
     model, _ = load_model(DEFAULT_LAPLACIAN)
     settings = SolverSettings()
@@ -60,8 +62,10 @@ def shipped_pipeline(tet_quality: str, tets: Path) -> Pipeline:
         lambda picture: reconstruct(picture.image, picture.reconstructor_mask, recon_model,
                                     tet_quality=tet_quality, tet_cache=tets),
         {LEARNED: partial(learned_solver, model=model,
-                          inference=inference_settings(DEFAULT_LAPLACIAN), settings=settings),
-         MARCHING_CUBES: partial(marching_cubes_solver, settings=settings, cache_dir=tets)})
+                          inference=inference_settings(DEFAULT_LAPLACIAN), settings=settings,
+                          pin=IMAGE_HANDLE_PIN),
+         MARCHING_CUBES: partial(marching_cubes_solver, settings=settings, cache_dir=tets,
+                                 pin=IMAGE_HANDLE_PIN)})
 
 
 def serve(store: SessionStore) -> tuple[str, uvicorn.Server, threading.Thread]:
