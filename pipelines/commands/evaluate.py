@@ -165,7 +165,9 @@ def add_calibrate(commands: argparse._SubParsersAction) -> None:
         description="Evaluate the learned method with each edge-weight threshold on the "
         "validation split (the benchmark's protocol, Weight L1 against the ground-truth "
         "weights), and store the best in the checkpoint: evaluate and deform then use it.")
-    parser.add_argument("--shards", type=Path, required=True, help="DATA/supervision folder")
+    parser.add_argument("--shards", type=Path, nargs="+", required=True,
+                        help="DATA/supervision folder(s): the validation rows of all of them "
+                        "(a network trained on a mix is calibrated on the mix)")
     parser.add_argument("--checkpoint", type=Path, required=True,
                         help="trained network (RUN/best.pt); rewritten with the settings")
     parser.add_argument("--split", default="val", choices=[s for s in SPLITS if s != "test"],

@@ -9,6 +9,7 @@ validation shapes, never on the test split, and stored in the checkpoint so that
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import torch
@@ -25,9 +26,9 @@ from pipelines.inference.predict import (
 DEFAULT_THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
 
 
-def calibrate(shards: Path, checkpoint: Path, config: EvalConfig, rule: str = "union",
-              thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS, device: str = "cpu",
-              progress: bool = True) -> tuple[InferenceSettings, list[dict]]:
+def calibrate(shards: Path | Sequence[Path], checkpoint: Path, config: EvalConfig,
+              rule: str = "union", thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS,
+              device: str = "cpu", progress: bool = True) -> tuple[InferenceSettings, list[dict]]:
     """The threshold with the lowest mean Weight L1 over `config`'s handle counts on
     `config.split`, among those that fail on no shape, and the table it was chosen from.
 

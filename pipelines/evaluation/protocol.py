@@ -14,7 +14,7 @@ from __future__ import annotations
 import functools
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -345,15 +345,15 @@ def _evaluate_shape(task: tuple[int, RowRef], refs: list[RowRef],
     return part
 
 
-def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConfig,
-             progress: bool = True, cache: WeightCache | None = None,
+def evaluate(directory: Path | Sequence[Path], methods: dict[str, WeightMethod],
+             config: EvalConfig, progress: bool = True, cache: WeightCache | None = None,
              engine: Engine | None = None) -> EvalResult:
-    """Run the benchmark on `config.split` of a `DATA/supervision` folder.
+    """Run the benchmark on `config.split` of one or more `DATA/supervision` folders.
 
     Parameters
     ----------
     directory
-        The shard folder.
+        The shard folder, or several (their rows together).
     methods
         Name -> method; every method sees the same points and handles.
     config
@@ -367,13 +367,14 @@ def evaluate(directory: Path, methods: dict[str, WeightMethod], config: EvalConf
         Maps the shapes (each independent of the others) onto workers; default in-process.
     """
     refs = list(index_shards(directory, config.split).refs)
+    where = directory if isinstance(directory, str | Path) else " + ".join(map(str, directory))
     if not refs:
-        raise ValueError(f"{directory} holds no {config.split!r} rows to evaluate")
+        raise ValueError(f"{where} holds no {config.split!r} rows to evaluate")
     if config.families:
         present = sorted({r.family for r in refs} - {None})
         refs = [r for r in refs if r.family in config.families]
         if not refs:
-            raise ValueError(f"{directory} holds no {config.split!r} rows of the families "
+            raise ValueError(f"{where} holds no {config.split!r} rows of the families "
                              f"{', '.join(config.families)} (its families: "
                              f"{', '.join(present) or 'none; supervise with --split-by family'})")
     chosen = spread(refs, config.max_shapes)

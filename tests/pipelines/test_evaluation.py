@@ -371,6 +371,21 @@ def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
     with pytest.raises(SystemExit):  # argparse refuses the test split
         popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint", str(calibrated),
                 "--split", "test"])
+    # A network trained on a mix is calibrated on the validation rows of every folder: here
+    # the fixture's and a copy whose shapes are renamed.
+    copy = tmp_path / "copy"
+    copy.mkdir()
+    for shard in supervision_dir.glob("*.parquet"):
+        rows = pq.read_table(shard)
+        for name in ("sample_id", "mesh_id"):
+            column = rows.schema.get_field_index(name)
+            renamed = pa.array([f"{v}-copy" for v in rows[name].to_pylist()])
+            rows = rows.set_column(column, rows.schema.field(column), renamed)
+        pq.write_table(rows, copy / shard.name)
+    assert popout(["calibrate", "--shards", str(supervision_dir), str(copy), "--checkpoint",
+                   str(calibrated), "--handles", "8", "--thresholds", "0", "--quiet"]) == 0
+    mixed = json.loads(load_checkpoint(calibrated)["calibration"])
+    assert mixed[0]["shapes"] == 2 * table[0]["shapes"]
 
 
 def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
