@@ -16,6 +16,18 @@ def _chain(n: int) -> sp.csr_matrix:
     return (sp.diags(np.asarray(off.sum(axis=1)).ravel()) - off).tocsr()
 
 
+def _path_with_a_hanging_vertex(tie: float) -> sp.csr_matrix:
+    """A = L L + 1e-8 I of a path 0..19 whose vertex 20 hangs on vertex 5 by `tie`."""
+    n = 21
+    W = sp.lil_matrix((n, n))
+    for i in range(19):
+        W[i, i + 1] = W[i + 1, i] = 1.0
+    W[20, 5] = W[5, 20] = tie
+    W = W.tocsr()
+    L = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
+    return (L @ L + 1e-8 * sp.eye(n)).tocsr()
+
+
 def test_parts_without_a_handle_get_zero_weights() -> None:
     L = sp.block_diag([_chain(20), _chain(6)]).tocsr()
     A = (L @ L + 1e-8 * sp.eye(26)).tocsr()
@@ -29,14 +41,7 @@ def test_parts_without_a_handle_get_zero_weights() -> None:
 def test_a_vertex_no_weight_reaches_borrows_its_neighbours() -> None:
     """A learned L can leave a point's row all but empty: BBW then gives it zero weight from
     every handle, and it takes the weights of its nearest vertex in A's graph instead."""
-    n = 21
-    W = sp.lil_matrix((n, n))
-    for i in range(19):
-        W[i, i + 1] = W[i + 1, i] = 1.0
-    W[20, 5] = W[5, 20] = 1e-12
-    W = W.tocsr()
-    L = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
-    A = (L @ L + 1e-8 * sp.eye(n)).tocsr()
+    A = _path_with_a_hanging_vertex(1e-12)
     weights = handle_part_weights(A, np.array([0, 19]), workers=1)
     np.testing.assert_allclose(weights.sum(axis=1), 1.0)
     # A = L L couples vertex 20 to 5 and to 5's neighbours: one of them lends its row.
@@ -48,14 +53,7 @@ def test_a_region_keeps_a_handle_on_a_barely_tied_point_moving_its_neighbours() 
     """A path 0..19 whose vertex 20 hangs on vertex 5 by a tie of 1e-6 (what the learned L
     gave the dragged handle's point in issue 22's flaky browser test). A handle on vertex 20
     alone leaves vertex 5 to the other handle; pinned with 5 and 6, it keeps them."""
-    n = 21
-    W = sp.lil_matrix((n, n))
-    for i in range(19):
-        W[i, i + 1] = W[i + 1, i] = 1.0
-    W[20, 5] = W[5, 20] = 1e-6
-    W = W.tocsr()
-    L = (sp.diags(np.asarray(W.sum(axis=1)).ravel()) - W).tocsr()
-    A = (L @ L + 1e-8 * sp.eye(n)).tocsr()
+    A = _path_with_a_hanging_vertex(1e-6)
     handles = np.array([20, 19])
     alone = handle_part_weights(A, handles, workers=1)
     assert alone[5, 0] < 0.01
