@@ -10,6 +10,7 @@ written before checkpoints named their kind have none, and are read as this kind
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -55,3 +56,12 @@ def check_same_config(saved_json: str, current: JsonConfig, what: str, path: Pat
         detail = ", ".join(f"{k}: {saved.get(k)} in the checkpoint vs {now.get(k)}" for k in differ)
         raise ValueError(f"{path} comes from another {what} config ({detail}); resume with the "
                          f"same settings or train into a new --out")
+
+
+def initial_weights(path: Path, model_config: JsonConfig,
+                    load: Callable[[Path], dict[str, Any]], what: str) -> dict[str, Any]:
+    """The weights of the checkpoint a fine-tuning run starts from (`load` reads its kind),
+    checked to fit `model_config`."""
+    state = load(path)
+    check_same_config(state["model_config"], model_config, what, path)
+    return state["model"]

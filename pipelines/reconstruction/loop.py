@@ -28,7 +28,7 @@ from torch import Tensor, nn
 from torch.nn import functional
 from torch.utils.data import DataLoader
 
-from pipelines.laplacian.checkpoints import check_same_config
+from pipelines.laplacian.checkpoints import check_same_config, initial_weights
 from pipelines.reconstruction.checkpoints import load_recon_checkpoint, save_recon_checkpoint
 from pipelines.reconstruction.config import (
     LayeredModelConfig,
@@ -161,13 +161,6 @@ def _step(model: nn.Module, recipe: Recipe, optimizer: torch.optim.Optimizer,
     return {key: float(value.detach()) for key, value in terms.items()}
 
 
-def _initial_weights(path: Path, model_config: Any) -> dict[str, Tensor]:
-    """The weights of the checkpoint a fine-tuning run starts from, checked to fit."""
-    state = load_recon_checkpoint(path)
-    check_same_config(state["model_config"], model_config, "reconstructor model", path)
-    return state["model"]
-
-
 def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, config: Any,
                 options: RunOptions | None = None) -> TrainSummary:
     """Train (or resume) the reconstructor `model_config` names (PIFu's or the layered
@@ -196,7 +189,8 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
         optimizer, total_iters=config.epochs * steps_per_epoch, power=0.9)
     progress = Progress()
     if checkpoint is None and config.init:
-        model.load_state_dict(_initial_weights(Path(config.init), model_config))
+        model.load_state_dict(initial_weights(Path(config.init), model_config,
+                                              load_recon_checkpoint, "reconstructor model"))
     if checkpoint is not None:
         model.load_state_dict(checkpoint["model"])
         optimizer.load_state_dict(checkpoint["optimizer"])

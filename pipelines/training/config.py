@@ -57,6 +57,9 @@ class TrainConfig:
         Maximum gradient norm (0: no clipping).
     seed
         Seeds initialization, dropout and the data order.
+    init
+        A Laplacian checkpoint whose weights a new run starts from (fine-tuning: a fresh
+        optimizer and schedule; the same model config).
     """
 
     epochs: int = field(default=100, metadata=option("passes over the train split"))
@@ -90,6 +93,8 @@ class TrainConfig:
         "augment: scale each shape by a random factor in [1 - s, 1 + s]"))
     grad_clip: float = field(default=0.0, metadata=option("max gradient norm (0: off)"))
     seed: int = field(default=0, metadata=option("seed of initialization, dropout, data order"))
+    init: str = field(default="", metadata=option(
+        "start from this Laplacian checkpoint's weights (fine-tuning; same model config)"))
 
     def __post_init__(self) -> None:
         if self.optimizer not in OPTIMIZERS:

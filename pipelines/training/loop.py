@@ -25,7 +25,12 @@ from torch.utils.data import DataLoader
 
 from pipelines.data.augment import Augmentation
 from pipelines.data.stream import Batch, SupervisionStream
-from pipelines.laplacian.checkpoints import check_same_config, load_checkpoint, save_checkpoint
+from pipelines.laplacian.checkpoints import (
+    check_same_config,
+    initial_weights,
+    load_checkpoint,
+    save_checkpoint,
+)
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
@@ -162,6 +167,9 @@ def train(
         schedule.load_state_dict(checkpoint["schedule"])
         progress = Progress(**checkpoint["progress"])
         set_rng_state(checkpoint["rng"][rank])
+    elif config.init:
+        model.load_state_dict(initial_weights(Path(config.init), model_config, load_checkpoint,
+                                              "model"))
     network = distributed.wrap(model, world, device)
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)

@@ -108,6 +108,26 @@ def test_sigint_stops_between_steps_with_a_checkpoint_to_resume(supervision_dir,
     assert resumed.progress.global_step == stopped + 1
 
 
+def test_init_starts_a_new_run_from_a_checkpoints_weights(supervision_dir, tmp_path):
+    base = tmp_path / "base"
+    train(supervision_dir, base, TINY, SHORT, QUIET)
+    one_step = dataclasses.replace(QUIET, max_steps=1)
+    tuned = dataclasses.replace(SHORT, init=str(base / "last.pt"))
+    train(supervision_dir, tmp_path / "tuned", TINY, tuned, one_step)
+    train(supervision_dir, tmp_path / "fresh", TINY, SHORT, one_step)
+    start, after, fresh = (load_checkpoint(run / "last.pt")["model"]
+                           for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
+
+    def distance(a, b):
+        return sum(float((a[k].float() - b[k].float()).norm()) for k in a)
+
+    assert distance(after, start) < 0.5 * distance(fresh, start)
+    assert load_checkpoint(tmp_path / "tuned" / "last.pt")["progress"]["global_step"] == 1
+    wider = dataclasses.replace(TINY, channels=(32, 32, 64))
+    with pytest.raises(ValueError, match="another model config .*channels"):
+        train(supervision_dir, tmp_path / "mismatch", wider, tuned, one_step)
+
+
 def test_checkpoints_load_weights_only_and_predict(supervision_dir, tmp_path):
     run = tmp_path / "run"
     train(supervision_dir, run, TINY, dataclasses.replace(SHORT, epochs=1), QUIET)
