@@ -161,7 +161,8 @@ def collate(
     """
     if augment is not None:
         if augment.point_subset is not None:
-            samples = [subset(s, augment.point_subset, rng) for s in samples]
+            samples = [subset(s, augment.point_subset, rng, augment.density_jitter)
+                       for s in samples]
         samples = [replace(s, points=move(s.points, augment, rng)) for s in samples]
     rows, partners, L, W, offset = [], [], [], [], 0
     for sample in samples:

@@ -50,7 +50,7 @@ class TrainConfig:
         Points per shape whose pairs enter each step's loss (None: all points).
     shuffle_buffer
         Rows in the streaming shuffle buffer.
-    point_subset, rotate_up, scale_jitter
+    point_subset, density_jitter, rotate_up, scale_jitter
         Training-time augmentation (see `pipelines.data.augment.Augmentation`); validation
         always sees the stored clouds as they are.
     grad_clip
@@ -87,6 +87,9 @@ class TrainConfig:
     point_subset: int | None = field(default=None, metadata=option(
         "points per shape drawn at random each step, KNN pairs and labels recomputed from the "
         "stored full L (0: the stored cloud)", parse=point_count))
+    density_jitter: float = field(default=0.0, metadata=option(
+        "augment: point subsets of a random size in [(1 - s) n, n] whose density grows "
+        "exp(4 s)-fold along a random direction (needs --point-subset)"))
     rotate_up: bool = field(default=False, metadata=option(
         "augment: rotate each shape by a random angle about the z (up) axis"))
     scale_jitter: float = field(default=0.0, metadata=option(

@@ -115,7 +115,8 @@ def _streams(shards: str | Path | Sequence[str | Path], model_config: ModelConfi
     train_stream = SupervisionStream(
         split="train", shuffle=True, shuffle_buffer=config.shuffle_buffer,
         pair_sampling=config.pair_sampling, pair_rows=config.pair_rows,
-        augment=Augmentation(config.point_subset, config.rotate_up, config.scale_jitter),
+        augment=Augmentation(config.point_subset, config.rotate_up, config.scale_jitter,
+                             config.density_jitter),
         **common
     )
     if train_stream.index.n_rows == 0:

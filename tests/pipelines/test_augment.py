@@ -1,5 +1,6 @@
-"""Training-time augmentation: random point subsets with labels from the full L, rotation
-about the up axis, scaling; checked against the shards' own full L."""
+"""Training-time augmentation: random point subsets (of a random size and drifting density)
+with labels from the full L, rotation about the up axis, scaling; checked against the shards'
+own full L."""
 
 from __future__ import annotations
 
@@ -44,6 +45,26 @@ def test_a_subset_has_its_own_knn_and_the_full_L_at_those_pairs(supervision_dir)
     assert 0 < small.W.mean() < 1
     np.testing.assert_array_equal(small.inv_mass, sample.inv_mass[chosen])
     assert subset(sample, ref.n_points + 5, np.random.default_rng(0)) is sample
+
+
+def test_density_jitter_draws_fewer_points_piled_on_one_side(supervision_dir):
+    ref = index_shards(supervision_dir, "train").refs[0]
+    sample, full = shard_sample(ref)
+    rng = np.random.default_rng(0)
+    even = [subset(sample, 300, rng) for _ in range(20)]
+    drifting = [subset(sample, 300, rng, density_jitter=0.5) for _ in range(20)]
+    sizes = {len(s.points) for s in drifting}
+    assert min(sizes) >= 150 and max(sizes) <= 300 and len(sizes) > 5
+
+    def offset(draws: list[Sample]) -> float:
+        """Mean distance of a draw's centroid from the cloud's."""
+        centre = sample.points.mean(axis=0)
+        return float(np.mean([np.linalg.norm(s.points.mean(axis=0) - centre) for s in draws]))
+
+    assert offset(drifting) > 3 * offset(even)
+    small = drifting[0]
+    chosen = np.flatnonzero((cdist(small.points, sample.points) == 0).any(axis=0))
+    np.testing.assert_allclose(small.L, full[chosen[:, None], chosen[small.knn]], rtol=1e-6)
 
 
 def test_rotation_keeps_the_up_axis_and_scaling_scales_distances():
