@@ -55,6 +55,13 @@ class RowRef:
     family: str | None = None
 
 
+def spread_shapes(refs: Sequence[RowRef], count: int | None) -> list[RowRef]:
+    """`spread` over rows sorted by mesh id, so that `--max-shapes` picks the same shapes
+    however the shards were written (their files are named by content, and a resumed supervise
+    commits its units in any order)."""
+    return spread(sorted(refs, key=lambda r: (r.mesh_id, str(r.path), r.group, r.row)), count)
+
+
 @dataclass(frozen=True)
 class RowGroup:
     """Rows of one split inside one Parquet row group."""

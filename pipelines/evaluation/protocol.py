@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from pipelines.data.index import index_shards, spread
+from pipelines.data.index import index_shards, spread_shapes
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
 from pipelines.errors import CommandError
@@ -377,7 +377,7 @@ def evaluate(directory: Path | Sequence[Path], methods: dict[str, WeightMethod],
             raise ValueError(f"{where} holds no {config.split!r} rows of the families "
                              f"{', '.join(config.families)} (its families: "
                              f"{', '.join(present) or 'none; supervise with --split-by family'})")
-    chosen = spread(refs, config.max_shapes)
+    chosen = spread_shapes(refs, config.max_shapes)
     too_small = [r.mesh_id for r in chosen if r.n_points <= max(config.handle_counts)]
     if too_small:
         raise ValueError(f"shapes with no more points than handles: {too_small[:5]}")

@@ -18,7 +18,7 @@ import trimesh
 from scipy import sparse
 
 from pipelines.cli import main as popout
-from pipelines.data.index import index_shards, spread
+from pipelines.data.index import RowRef, index_shards, spread, spread_shapes
 from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
@@ -292,6 +292,17 @@ def test_max_shapes_spreads_over_the_split() -> None:
     refs = list(range(10))
     assert spread(refs, 3) == [0, 4, 9]  # type: ignore[arg-type]
     assert spread(refs, None) == refs and spread(refs, 12) == refs  # type: ignore[arg-type]
+
+
+def test_max_shapes_picks_the_same_shapes_in_any_shard_order() -> None:
+    rows = [RowRef(f"part-{i % 3}.parquet", 0, i, f"s{i}", f"subject-{i // 4:02d}/pose-{i % 4:02d}",
+                   f"subject-{i // 4:02d}", f"pose-{i % 4:02d}", "body", 100) for i in range(12)]
+    order = np.random.default_rng(0).permutation(12)
+    chosen = [r.mesh_id for r in spread_shapes([rows[i] for i in order], 4)]
+    assert chosen == [r.mesh_id for r in spread_shapes(rows, 4)]
+    assert chosen == ["subject-00/pose-00", "subject-01/pose-00", "subject-01/pose-03",
+                      "subject-02/pose-03"]
+    assert chosen != [r.mesh_id for r in spread([rows[i] for i in order], 4)]
 
 
 def test_correspondence_targets_follow_the_other_pose(pose_pair_dir: Path) -> None:
