@@ -18,10 +18,12 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 import pytest
 import torch
+from matplotlib.image import imread
 
 from pipelines.inference.predict import load_model, predict_pairs
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.laplacian.network import ModelConfig
+from pipelines.trainer.curves import read_curve, smooth
 from pipelines.trainer.run_options import RunOptions
 from pipelines.training.cli import build_parser, main, resolve_configs
 from pipelines.training.config import TrainConfig
@@ -194,6 +196,23 @@ def test_cli_trains_and_resumes_with_the_runs_own_config(supervision_dir, tmp_pa
     assert json.loads(state["train_config"])["pair_sampling"] == "uniform"
     assert state["progress"]["epoch"] == 1
     assert "checkpoints in" in capsys.readouterr().out
+
+
+def test_train_curve_plots_a_runs_train_and_validation_rows(supervision_dir, tmp_path, capsys):
+    run = tmp_path / "run"
+    train(supervision_dir, run, TINY, SHORT, QUIET)
+    curves = read_curve(run, "loss")
+    assert len(curves["train"][0]) == len(_train_losses(run)) and len(curves["val"][0]) == 2
+    assert main(["curve", str(run), "--out", str(tmp_path / "c.png"),
+                 "--metrics", "loss", "edge_acc"]) == 0
+    picture = imread(tmp_path / "c.png")
+    assert picture.shape[1] > 1.8 * picture.shape[0]  # two panels side by side
+    assert (picture[..., :3].std(axis=2) > 0.1).mean() > 0.001  # coloured curves drawn
+    np.testing.assert_allclose(smooth(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1, 2, 4, 6])
+    assert main(["curve", str(tmp_path), "--out", str(tmp_path / "d.png")]) == 2
+    assert main(["curve", str(run), "--out", str(tmp_path / "d.png"), "--metrics", "nope"]) == 2
+    errors = capsys.readouterr().err.splitlines()
+    assert "has no metrics.csv" in errors[0] and "has no column 'nope'" in errors[1]
 
 
 @pytest.mark.slow
