@@ -48,11 +48,12 @@ def plot_curves(runs: Sequence[Path], out: Path, metrics: Sequence[str] = ("loss
                 log_scale: bool = True) -> Path:
     """One panel per metric: every run's smoothed train curve (thin) and validation curve
     (dots); writes and returns `out`."""
+    curves_of = {metric: [read_curve(run, metric) for run in runs] for metric in metrics}
     figure, axes = plt.subplots(1, len(metrics), figsize=(5.0 * len(metrics), 3.6),
                                 squeeze=False)
     for axis, metric in zip(axes[0], metrics, strict=True):
-        for index, run in enumerate(runs):
-            curves, colour = read_curve(run, metric), f"C{index}"
+        for index, (run, curves) in enumerate(zip(runs, curves_of[metric], strict=True)):
+            colour = f"C{index}"
             steps, values = curves["train"]
             if len(values):
                 axis.plot(steps, smooth(values), color=colour, linewidth=0.8, alpha=0.7,

@@ -29,6 +29,7 @@ from pipelines.training.cli import build_parser, main, resolve_configs
 from pipelines.training.config import TrainConfig
 from pipelines.training.loop import train
 from pipelines.training.presets import preset
+from tests.fixtures.state_dicts import weight_distance
 
 REPO = Path(__file__).resolve().parents[2]
 TINY = ModelConfig(channels=(16, 16, 32), blocks=(1, 1, 1), share=4, head_widths=(32, 32),
@@ -120,10 +121,7 @@ def test_init_starts_a_new_run_from_a_checkpoints_weights(supervision_dir, tmp_p
     start, after, fresh = (load_checkpoint(run / "last.pt")["model"]
                            for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
 
-    def distance(a, b):
-        return sum(float((a[k].float() - b[k].float()).norm()) for k in a)
-
-    assert distance(after, start) < 0.5 * distance(fresh, start)
+    assert weight_distance(after, start) < 0.5 * weight_distance(fresh, start)
     assert load_checkpoint(tmp_path / "tuned" / "last.pt")["progress"]["global_step"] == 1
     wider = dataclasses.replace(TINY, channels=(32, 32, 64))
     with pytest.raises(ValueError, match="another model config .*channels"):

@@ -21,6 +21,7 @@ from pipelines.reconstruction.loop import RECIPES, RUN_LOG_FIELDS, TIMING_LOG_FI
 from pipelines.reconstruction.reconstruct import load_reconstructor
 from pipelines.training.cli import main
 from schemas.io import SchemaError
+from tests.fixtures.state_dicts import weight_distance
 from tests.pipelines.reconstruction.conftest import (
     QUIET,
     TINY_LAYERED,
@@ -133,10 +134,7 @@ def test_init_starts_from_a_checkpoints_weights(render_dir, tmp_path) -> None:
     start, after, fresh = (load_recon_checkpoint(run / "last.pt")["model"]
                            for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
 
-    def distance(a, b):
-        return sum(float((a[k].float() - b[k].float()).norm()) for k in a)
-
-    assert distance(after, start) < 0.5 * distance(fresh, start)
+    assert weight_distance(after, start) < 0.5 * weight_distance(fresh, start)
     wider = dataclasses.replace(TINY_MODEL, channels=TINY_MODEL.channels * 2)
     with pytest.raises(ValueError, match="another reconstructor model config"):
         train_recon(render_dir, tmp_path / "mismatch", wider, tuned, one_step)
