@@ -5,6 +5,7 @@ own full L."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy import sparse
 from scipy.spatial.distance import cdist
 
@@ -65,6 +66,13 @@ def test_density_jitter_draws_fewer_points_piled_on_one_side(supervision_dir):
     small = drifting[0]
     chosen = np.flatnonzero((cdist(small.points, sample.points) == 0).any(axis=0))
     np.testing.assert_allclose(small.L, full[chosen[:, None], chosen[small.knn]], rtol=1e-6)
+
+
+def test_density_jitter_needs_a_subset_and_a_strength_below_one():
+    with pytest.raises(ValueError, match="give a point subset size"):
+        Augmentation(density_jitter=0.5)
+    with pytest.raises(ValueError, match="density jitter must lie in"):
+        Augmentation(point_subset=100, density_jitter=1.0)
 
 
 def test_rotation_keeps_the_up_axis_and_scaling_scales_distances():
