@@ -115,13 +115,13 @@ def test_init_starts_a_new_run_from_a_checkpoints_weights(supervision_dir, tmp_p
     base = tmp_path / "base"
     train(supervision_dir, base, TINY, SHORT, QUIET)
     one_step = dataclasses.replace(QUIET, max_steps=1)
-    tuned = dataclasses.replace(SHORT, init=str(base / "last.pt"))
+    tuned = dataclasses.replace(SHORT, init=str(base / "last.pt"), lr=SHORT.lr / 100)
     train(supervision_dir, tmp_path / "tuned", TINY, tuned, one_step)
     train(supervision_dir, tmp_path / "fresh", TINY, SHORT, one_step)
     start, after, fresh = (load_checkpoint(run / "last.pt")["model"]
                            for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
 
-    assert weight_distance(after, start) < 0.5 * weight_distance(fresh, start)
+    assert weight_distance(after, start) < 0.1 * weight_distance(fresh, start)
     assert load_checkpoint(tmp_path / "tuned" / "last.pt")["progress"]["global_step"] == 1
     wider = dataclasses.replace(TINY, channels=(32, 32, 64))
     with pytest.raises(ValueError, match="another model config .*channels"):

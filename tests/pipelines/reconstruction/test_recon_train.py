@@ -128,13 +128,14 @@ def test_init_starts_from_a_checkpoints_weights(render_dir, tmp_path) -> None:
     base = tmp_path / "base"
     train_recon(render_dir, base, TINY_MODEL, TINY_TRAINING, QUIET)
     one_step = dataclasses.replace(QUIET, max_steps=1)
-    tuned = dataclasses.replace(TINY_TRAINING, init=str(base / "last.pt"))
+    tuned = dataclasses.replace(TINY_TRAINING, init=str(base / "last.pt"),
+                                lr=TINY_TRAINING.lr / 100)
     train_recon(render_dir, tmp_path / "tuned", TINY_MODEL, tuned, one_step)
     train_recon(render_dir, tmp_path / "fresh", TINY_MODEL, TINY_TRAINING, one_step)
     start, after, fresh = (load_recon_checkpoint(run / "last.pt")["model"]
                            for run in (base, tmp_path / "tuned", tmp_path / "fresh"))
 
-    assert weight_distance(after, start) < 0.5 * weight_distance(fresh, start)
+    assert weight_distance(after, start) < 0.1 * weight_distance(fresh, start)
     wider = dataclasses.replace(TINY_MODEL, channels=TINY_MODEL.channels * 2)
     with pytest.raises(ValueError, match="another reconstructor model config"):
         train_recon(render_dir, tmp_path / "mismatch", wider, tuned, one_step)
