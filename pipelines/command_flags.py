@@ -17,7 +17,7 @@ def add_solver_options(parser: argparse.ArgumentParser) -> None:
     """--eps, --bbw-tol and --bbw-workers: the BBW solve of every command that solves one."""
     defaults = SolverSettings()
     parser.add_argument("--eps", type=float, default=defaults.eps,
-                        help="ridge of A = L M^-1 L + eps d I, relative to the mean diagonal d "
+                        help="ridge of A = L M^-1 L + eps d I, relative to the median diagonal d "
                         f"of L M^-1 L (default {defaults.eps:g})")
     parser.add_argument("--bbw-tol", type=float, default=defaults.tol,
                         help=f"BBW tolerance in weight units (default {defaults.tol:g})")

@@ -10,7 +10,7 @@ from pathlib import Path
 from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
 from pipelines.evaluation.cache import WeightCache
-from pipelines.evaluation.calibration import DEFAULT_THRESHOLDS, calibrate
+from pipelines.evaluation.calibration import DEFAULT_FLOORS, DEFAULT_THRESHOLDS, calibrate
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
     BASELINES,
@@ -150,21 +150,24 @@ def _calibrate(args: argparse.Namespace) -> int:
                         solver=settings)
     checkpoint = require_file(args.checkpoint, "checkpoint")
     chosen, rows = calibrate(args.shards, checkpoint, config, args.rule, tuple(args.thresholds),
-                             args.device, progress=not args.quiet)
+                             args.device, progress=not args.quiet, floors=tuple(args.floors))
     store_inference_settings(checkpoint, chosen, rows)
     for row in rows:
-        print(f"threshold {row['threshold']:g}: Weight L1 {row['weight_l1']:.4g} on "
-              f"{row['shapes']} shapes, {row['failures']} failures")
-    print(f"stored in {checkpoint}: rule {chosen.rule}, edge threshold {chosen.edge_threshold:g}")
+        print(f"threshold {row['threshold']:g}, forest floor {row['forest_floor']:g}: "
+              f"Weight L1 {row['weight_l1']:.4g} on {row['shapes']} shapes, "
+              f"{row['failures']} failures")
+    print(f"stored in {checkpoint}: rule {chosen.rule}, edge threshold "
+          f"{chosen.edge_threshold:g}, forest floor {chosen.forest_floor:g}")
     return 0
 
 
 def add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "calibrate",
-        description="Evaluate the learned method with each edge-weight threshold on the "
-        "validation split (the benchmark's protocol, Weight L1 against the ground-truth "
-        "weights), and store the best in the checkpoint: evaluate and deform then use it.")
+        description="Evaluate the learned method with each edge-weight threshold (and forest "
+        "floor) on the validation split (the benchmark's protocol, Weight L1 against the "
+        "ground-truth weights), and store the best in the checkpoint: evaluate and deform then "
+        "use it.")
     parser.add_argument("--shards", type=Path, nargs="+", required=True,
                         help="DATA/supervision folder(s): the validation rows of all of them "
                         "(a network trained on a mix is calibrated on the mix)")
@@ -174,6 +177,10 @@ def add_calibrate(commands: argparse._SubParsersAction) -> None:
                         help="split to choose on (default val; never test)")
     parser.add_argument("--thresholds", type=float, nargs="+", default=list(DEFAULT_THRESHOLDS),
                         help="edge-weight thresholds to try (0: keep every pair)")
+    parser.add_argument("--floors", type=float, nargs="+", default=list(DEFAULT_FLOORS),
+                        help="forest floors to try with each threshold: on a maximum spanning "
+                        "forest by edge weight, pairs with a smaller weight take L = floor * "
+                        "phi, so that no point loses all its pairs (0: L as predicted)")
     parser.add_argument("--rule", default="union", choices=RULES,
                         help="assembly rule (union: keep a pair either point lists; mutual: "
                         "only pairs both list, as the public code)")

@@ -19,7 +19,7 @@ import numpy as np
 from schemas.io import atomic_write_bytes
 
 # Bump when a cached method's computation changes, so that old entries are never reused.
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 @dataclass(frozen=True)

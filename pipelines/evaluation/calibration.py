@@ -1,9 +1,9 @@
 """Choosing the inference settings of a checkpoint on the validation split.
 
-The hard-sparsity threshold on the predicted edge weight (see `assemble_laplacian`) is a
-setting of inference, not of training: it is chosen here by the benchmark's own protocol on
-validation shapes, never on the test split, and stored in the checkpoint so that `evaluate`,
-`deform` and every later user assemble L the same way.
+The hard-sparsity threshold on the predicted edge weight and the forest floor (see
+`assemble_laplacian`) are settings of inference, not of training: they are chosen here by the
+benchmark's own protocol on validation shapes, never on the test split, and stored in the
+checkpoint so that `evaluate`, `deform` and every later user assemble L the same way.
 """
 
 from __future__ import annotations
@@ -24,37 +24,41 @@ from pipelines.inference.predict import (
 )
 
 DEFAULT_THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+DEFAULT_FLOORS = (0.0,)
 
 
 def calibrate(shards: Path | Sequence[Path], checkpoint: Path, config: EvalConfig,
               rule: str = "union", thresholds: tuple[float, ...] = DEFAULT_THRESHOLDS,
-              device: str = "cpu", progress: bool = True) -> tuple[InferenceSettings, list[dict]]:
-    """The threshold with the lowest mean Weight L1 over `config`'s handle counts on
-    `config.split`, among those that fail on no shape, and the table it was chosen from.
+              device: str = "cpu", progress: bool = True,
+              floors: tuple[float, ...] = DEFAULT_FLOORS) -> tuple[InferenceSettings, list[dict]]:
+    """The (threshold, forest floor) with the lowest mean Weight L1 over `config`'s handle
+    counts on `config.split`, among those that fail on no shape, and the table it was chosen
+    from (one row per pair, thresholds varying fastest).
 
-    Raises ValueError when `config.split` is the test split or every threshold fails.
+    Raises ValueError when `config.split` is the test split or every setting fails.
     """
     if config.split == "test":
         raise ValueError("calibrate on the validation (or train) split, never on test")
     model, _ = load_model(checkpoint, torch.device(device))
     solver = config.solver
+    grid = [InferenceSettings(rule, t, f) for f in floors for t in thresholds]
 
-    def method(threshold: float) -> EnergyMethod:
-        inference = InferenceSettings(rule, threshold)
+    def method(inference: InferenceSettings) -> EnergyMethod:
         return EnergyMethod(lambda shape: learned_energy(model, shape.points, inference,
                                                          solver.eps), solver)
 
-    methods = {f"{t:g}": method(t) for t in thresholds}
+    methods = {f"{s.edge_threshold:g}/{s.forest_floor:g}": method(s) for s in grid}
     result = evaluate(shards, methods, config, progress=progress)
     rows = []
-    for threshold, row in zip(thresholds, table_rows(result), strict=True):
+    for setting, row in zip(grid, table_rows(result), strict=True):
         counts = config.handle_counts
         failures = sum(row[f"failures_{c}"] for c in counts)
         mean_l1 = sum(row[f"weight_l1_{c}"] for c in counts) / len(counts)
-        rows.append({"threshold": threshold, "rule": rule, "weight_l1": mean_l1,
-                     "failures": failures, "shapes": row[f"shapes_{counts[0]}"]})
+        rows.append({"threshold": setting.edge_threshold, "forest_floor": setting.forest_floor,
+                     "rule": rule, "weight_l1": mean_l1, "failures": failures,
+                     "shapes": row[f"shapes_{counts[0]}"]})
     usable = [r for r in rows if r["failures"] == 0 and not math.isnan(r["weight_l1"])]
     if not usable:
-        raise ValueError(f"every threshold failed on some {config.split} shape; see the table")
-    best = min(usable, key=lambda r: (r["weight_l1"], r["threshold"]))
-    return InferenceSettings(rule, best["threshold"]), rows
+        raise ValueError(f"every setting failed on some {config.split} shape; see the table")
+    best = min(usable, key=lambda r: (r["weight_l1"], r["forest_floor"], r["threshold"]))
+    return InferenceSettings(rule, best["threshold"], best["forest_floor"]), rows

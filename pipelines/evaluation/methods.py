@@ -55,7 +55,7 @@ class WeightMethod(Protocol):
 class SolverSettings:
     """Settings of A = L M^-1 L + eps I and of the BBW solve, shared by every method.
 
-    eps is relative to the mean diagonal of L M^-1 L (see `energy_matrix`). tol is the BBW
+    eps is relative to the median diagonal of L M^-1 L (see `energy_matrix`). tol is the BBW
     tolerance in weight units (see `pipelines.deform.bbw.solve_bbw`): 1e-5 leaves weights about
     1e-4 from igl.bbw's on a 4k-vertex body. workers is the number of BBW processes (None:
     one per CPU on large problems).

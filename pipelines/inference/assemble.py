@@ -14,6 +14,13 @@ A hard-sparsity threshold on the predicted edge weight can drop pairs the networ
 non-edges: soft W leaks weight across gaps between parts (small non-edge entries of 2% of the
 mean |L| raised a perfect operator's Weight L1 from 0.26 to 0.70).
 
+A forest floor guards against the opposite failure, a network whose edge weights saturate to
+zero on every pair of some points: a network trained on bodies and creatures gave 91 points of
+a dense patch of one validation body alpha < 1e-6 on all their pairs, which cuts them off in A
+and fails BBW. Its phi there stays mostly positive (median 0.25, against 0.96 at the body's
+other edges and -0.46 at its non-edges), so on a maximum spanning forest by edge weight a pair
+whose alpha is below the floor takes L = floor * phi where phi is positive.
+
 The diagonal is minus the row's off-diagonal sum, so L has zero row sums (libigl's convention:
 negative semi-definite when the off-diagonals are mostly positive).
 """
@@ -28,8 +35,9 @@ RULES = ("mutual", "union")
 
 
 def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str = "union",
-                       W_pairs: np.ndarray | None = None,
-                       edge_threshold: float = 0.0) -> sp.csr_matrix:
+                       W_pairs: np.ndarray | None = None, edge_threshold: float = 0.0,
+                       phi_pairs: np.ndarray | None = None,
+                       forest_floor: float = 0.0) -> sp.csr_matrix:
     """Symmetric sparse L with zero row sums from predictions on KNN pairs.
 
     Parameters
@@ -44,6 +52,11 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
         sparsity), except the pairs of a maximum spanning forest of the kept graph by edge
         weight, so that dropping never cuts a connected part off (BBW gives such a part no
         weight from handles outside it).
+    phi_pairs : [n, k] predicted L at a full edge (L_pairs = W_pairs * phi_pairs); needed for
+        a forest floor.
+    forest_floor : on that spanning forest, pairs whose edge weight is below it and whose phi
+        is positive take L = forest_floor * phi, so that no point loses all its pairs (see the
+        module docstring); 0 leaves L as predicted.
 
     Returns
     -------
@@ -52,8 +65,10 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
     knn = np.asarray(knn)
     L_pairs = np.asarray(L_pairs, dtype=np.float64)
     _check(n, knn, L_pairs, rule)
-    if edge_threshold > 0 and W_pairs is None:
-        raise ValueError("an edge threshold needs the predicted edge weights W_pairs")
+    if (edge_threshold > 0 or forest_floor > 0) and W_pairs is None:
+        raise ValueError("an edge threshold or forest floor needs the edge weights W_pairs")
+    if forest_floor > 0 and phi_pairs is None:
+        raise ValueError("a forest floor needs the predicted phi_pairs")
     rows = np.repeat(np.arange(n, dtype=np.int64), knn.shape[1])
     cols = knn.astype(np.int64).ravel()
     low, high = np.minimum(rows, cols), np.maximum(rows, cols)
@@ -62,10 +77,16 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
     values = np.bincount(inverse, weights=L_pairs.ravel(), minlength=len(keys)) / directions
     keep = directions == 2 if rule == "mutual" else directions >= 1
     i, j = keys // n, keys % n
-    if edge_threshold > 0:
+    if edge_threshold > 0 or forest_floor > 0:
         weight = np.bincount(inverse, weights=np.asarray(W_pairs, np.float64).ravel(),
                              minlength=len(keys)) / directions
-        keep &= (weight >= edge_threshold) | _spanning_forest(n, keys, weight, keep)
+        forest = _spanning_forest(n, keys, weight, keep)
+        if forest_floor > 0:
+            phi = np.bincount(inverse, weights=np.asarray(phi_pairs, np.float64).ravel(),
+                              minlength=len(keys)) / directions
+            lifted = forest & (weight < forest_floor) & (phi > 0)
+            values = np.where(lifted, forest_floor * phi, values)
+        keep &= (weight >= edge_threshold) | forest
     i, j, values = i[keep], j[keep], values[keep]
     off = sp.coo_matrix((np.concatenate([values, values]),
                          (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
@@ -89,10 +110,15 @@ def _spanning_forest(n: int, keys: np.ndarray, weight: np.ndarray,
 
 
 def energy_matrix(L: sp.spmatrix, inv_mass: np.ndarray, eps: float = 1e-8) -> sp.csr_matrix:
-    """Biharmonic energy A = L M^-1 L + eps * d * I, with d the mean diagonal of L M^-1 L.
+    """Biharmonic energy A = L M^-1 L + eps * d * I, with d the median positive diagonal of
+    L M^-1 L.
 
     L M^-1 L is positive semi-definite (L symmetric, M^-1 positive); the small ridge makes it
-    definite. eps is relative (to d) so it means the same whatever the scale of L and M.
+    definite. eps is relative (to d) so it means the same whatever the scale of L and M. d is a
+    median, not a mean, because a few outlying rows must not scale the ridge of all the others:
+    a network that predicted M^-1 up to 4e4 times its median on ~300 points of a body raised the
+    mean diagonal 1e7-fold, and a ridge of 12% of a typical row screened every handle's weight
+    to zero on the far points.
     """
     inv_mass = np.asarray(inv_mass, dtype=np.float64)
     n = L.shape[0]
@@ -104,7 +130,9 @@ def energy_matrix(L: sp.spmatrix, inv_mass: np.ndarray, eps: float = 1e-8) -> sp
         raise ValueError("eps must be non-negative")
     L = sp.csr_matrix(L, dtype=np.float64)
     energy = (L @ sp.diags(inv_mass) @ L).tocsr()
-    ridge = eps * energy.diagonal().mean()
+    diagonal = energy.diagonal()
+    positive = diagonal[diagonal > 0]
+    ridge = eps * (np.median(positive) if positive.size else 1.0)
     return (energy + ridge * sp.eye(n, format="csr")).tocsr()
 
 

@@ -37,12 +37,14 @@ def load_model(checkpoint: Path, device: torch.device | str = "cpu") -> tuple[La
 
 class PairPrediction(NamedTuple):
     """The network's output for one point cloud: KNN pairs [n, k] int64, L at them [n, k],
-    the edge weights alpha at them [n, k] (None for a model without alpha), inverse masses [n]."""
+    the edge weights alpha at them [n, k] (None for a model without alpha), inverse masses [n],
+    and phi [n, k], L at a full edge (L = W * phi; None without alpha)."""
 
     knn: np.ndarray
     L: np.ndarray
     W: np.ndarray | None
     inv_mass: np.ndarray
+    phi: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -52,12 +54,15 @@ class InferenceSettings:
 
     rule: str = "union"
     edge_threshold: float = 0.0
+    forest_floor: float = 0.0
 
     def __post_init__(self) -> None:
         if self.rule not in RULES:
             raise ValueError(f"rule must be one of {RULES}, got {self.rule!r}")
         if not 0.0 <= self.edge_threshold < 1.0:
             raise ValueError("the edge threshold must lie in [0, 1)")
+        if not 0.0 <= self.forest_floor <= 1.0:
+            raise ValueError("the forest floor must lie in [0, 1]")
 
 
 def inference_settings(checkpoint: Path) -> InferenceSettings:
@@ -104,17 +109,21 @@ def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None
     offsets = torch.tensor([0, len(points)], device=device)
     rows = torch.arange(len(points), device=device)
     out = model(xyz, offsets, rows, torch.from_numpy(knn).to(device))
-    W = None if out.W is None else out.W.cpu().numpy().astype(np.float32)
-    return PairPrediction(knn, out.L.cpu().numpy().astype(np.float32), W,
-                          out.inv_mass.cpu().numpy().astype(np.float32))
+
+    def numpy(tensor: torch.Tensor | None) -> np.ndarray | None:
+        return None if tensor is None else tensor.cpu().numpy().astype(np.float32)
+
+    return PairPrediction(knn, numpy(out.L), numpy(out.W), numpy(out.inv_mass), numpy(out.phi))
 
 
 def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceSettings
                         ) -> sp.csr_matrix:
-    """The sparse L of a prediction under the inference settings."""
-    threshold = settings.edge_threshold if prediction.W is not None else 0.0
+    """The sparse L of a prediction under the inference settings (a model without edge
+    weights has neither a threshold nor a forest floor)."""
+    if prediction.W is None:
+        return assemble_laplacian(n, prediction.knn, prediction.L, settings.rule)
     return assemble_laplacian(n, prediction.knn, prediction.L, settings.rule, prediction.W,
-                              threshold)
+                              settings.edge_threshold, prediction.phi, settings.forest_floor)
 
 
 def learned_energy(model: LaplacianNet, points: np.ndarray, settings: InferenceSettings,

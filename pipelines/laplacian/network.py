@@ -108,12 +108,14 @@ class ModelConfig:
 class Prediction(NamedTuple):
     """Network outputs for a concatenated batch: L [R, k] and W [R, k] at the queried pairs
     (W is None without alpha) and the inverse mass [N], all in normalized label units; the log
-    mass head also gives log M^-1 [N] (defined up to a per-shape constant)."""
+    mass head also gives log M^-1 [N] (defined up to a per-shape constant), and a model with
+    alpha gives phi [R, k], the value L would have at a full edge (L = W * phi)."""
 
     L: Tensor
     W: Tensor | None
     inv_mass: Tensor
     log_inv_mass: Tensor | None = None
+    phi: Tensor | None = None
 
 
 def mlp_head(c_in: int, widths: tuple[int, ...], dropout: float, slope: float,
@@ -202,17 +204,14 @@ class LaplacianNet(nn.Module):
         low, high, slot = unordered_pairs(rows, partners, len(points))
         g = pair_feature(self.config.pair_feature, points[low], points[high],
                          features[low], features[high])
-        value = self.phi(g).squeeze(1)
-        weight = None
+        phi = self.phi(g).squeeze(1)
+        value, weight = phi, None
         if self.alpha is not None:
             weight = self.alpha(g).squeeze(1)
-            value = value * weight
+            value = phi * weight
+        pairs = {"L": value[slot], "W": None if weight is None else weight[slot],
+                 "phi": None if weight is None else phi[slot]}
         omega = self.omega(torch.cat([points, features], dim=1)).squeeze(1)
         if self.config.mass_head == "log":
-            return Prediction(L=value[slot], W=None if weight is None else weight[slot],
-                              inv_mass=torch.exp(omega), log_inv_mass=omega)
-        return Prediction(
-            L=value[slot],
-            W=None if weight is None else weight[slot],
-            inv_mass=omega * self.config.inv_mass_range,
-        )
+            return Prediction(**pairs, inv_mass=torch.exp(omega), log_inv_mass=omega)
+        return Prediction(**pairs, inv_mass=omega * self.config.inv_mass_range)

@@ -59,12 +59,29 @@ def test_energy_is_positive_definite_with_a_relative_ridge() -> None:
     inv_mass = np.array([1.0, 2.0, 0.5, 4.0])
     plain = (L @ np.diag(inv_mass) @ L.toarray())
     A = energy_matrix(L, inv_mass, eps=1e-3).toarray()
-    np.testing.assert_allclose(A - plain, 1e-3 * np.diag(plain).mean() * np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(A - plain, 1e-3 * np.median(np.diag(plain)) * np.eye(4),
+                               atol=1e-12)
     assert np.linalg.eigvalsh(A).min() > 0
     scaled = energy_matrix(10 * L, inv_mass, eps=1e-3).toarray()
     np.testing.assert_allclose(scaled, 100 * A, rtol=1e-12)
     with pytest.raises(ValueError, match="positive"):
         energy_matrix(L, -inv_mass)
+
+
+def test_a_few_outlying_masses_leave_the_ridge_of_the_other_rows_alone() -> None:
+    rng = np.random.default_rng(3)
+    points = rng.normal(size=(300, 3))
+    knn = np.argsort(((points[:, None] - points[None]) ** 2).sum(-1), axis=1)[:, 1:9]
+    L = assemble_laplacian(300, knn, np.ones(knn.shape))
+    inv_mass = rng.uniform(0.5, 2.0, size=300)
+    outlying = inv_mass.copy()
+    outlying[:3] *= 1e5
+
+    def ridge(m: np.ndarray) -> float:
+        return float((energy_matrix(L, m, eps=1e-8) - energy_matrix(L, m, eps=0.0))
+                     .diagonal().mean())
+
+    assert ridge(outlying) < 1.5 * ridge(inv_mass)
 
 
 def test_union_is_the_default_rule() -> None:
@@ -87,3 +104,27 @@ def test_threshold_drops_non_edges_but_never_disconnects() -> None:
     np.testing.assert_allclose(hard.sum(axis=1), 0.0, atol=1e-12)
     with pytest.raises(ValueError, match="edge weights"):
         assemble_laplacian(6, knn, L_pairs, edge_threshold=0.5)
+
+
+def test_forest_floor_reconnects_points_whose_edge_weights_all_vanished() -> None:
+    # A chain 0-1-2-3-4 of sure edges (W = 0.9). Point 5's pairs {4,5}, {3,5} have W ~ 1e-7
+    # though phi calls them edges; point 6's pairs {5,6}, {4,6} have W ~ 1e-7 and phi < 0.
+    knn = np.array([[1, 2], [0, 2], [1, 3], [2, 4], [3, 5], [4, 3], [5, 4]])
+    W = np.array([[0.9, 0.2], [0.9, 0.9], [0.9, 0.9], [0.9, 0.9], [0.9, 1e-7], [1e-7, 1e-8],
+                  [1e-7, 1e-8]])
+    phi = np.array([[1.0, 0.5], [1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [1.0, 2.0], [2.0, 1.5],
+                    [-1.0, -0.5]])
+    L_pairs = W * phi
+    plain = assemble_laplacian(7, knn, L_pairs, W_pairs=W).toarray()
+    floored = assemble_laplacian(7, knn, L_pairs, W_pairs=W, phi_pairs=phi,
+                                 forest_floor=0.5).toarray()
+    assert abs(plain[4, 5]) < 1e-6 and floored[4, 5] == pytest.approx(1.0)  # 0.5 * phi
+    assert floored[3, 5] == plain[3, 5]                  # off the forest: as predicted
+    assert floored[5, 6] == plain[5, 6]                  # phi < 0: never lifted
+    off_forest = np.ones((7, 7), dtype=bool)
+    off_forest[[4, 5], [5, 4]] = False
+    np.testing.assert_array_equal(floored[off_forest & ~np.eye(7, dtype=bool)],
+                                  plain[off_forest & ~np.eye(7, dtype=bool)])
+    np.testing.assert_allclose(floored.sum(axis=1), 0.0, atol=1e-12)
+    with pytest.raises(ValueError, match="phi_pairs"):
+        assemble_laplacian(7, knn, L_pairs, W_pairs=W, forest_floor=0.5)

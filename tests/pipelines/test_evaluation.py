@@ -369,16 +369,20 @@ def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
     assert inference_settings(calibrated) == InferenceSettings()
     assert popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint",
                    str(calibrated), "--handles", "8", "--thresholds", "0", "0.5",
-                   "--quiet"]) == 0
+                   "--floors", "0", "1", "--quiet"]) == 0
     printed = capsys.readouterr().out
-    assert "threshold 0: Weight L1" in printed and "threshold 0.5: Weight L1" in printed
+    assert "threshold 0, forest floor 0: Weight L1" in printed
+    assert "threshold 0.5, forest floor 1: Weight L1" in printed
     chosen = inference_settings(calibrated)
     table = json.loads(load_checkpoint(calibrated)["calibration"])
-    assert sorted(row["threshold"] for row in table) == [0.0, 0.5]
+    assert sorted((row["threshold"], row["forest_floor"]) for row in table) == [
+        (0.0, 0.0), (0.0, 1.0), (0.5, 0.0), (0.5, 1.0)]
     lowest = min((row for row in table if row["failures"] == 0),
-                 key=lambda row: (row["weight_l1"], row["threshold"]))
+                 key=lambda row: (row["weight_l1"], row["forest_floor"], row["threshold"]))
     assert chosen.rule == "union" and chosen.edge_threshold == lowest["threshold"]
-    assert f"edge threshold {chosen.edge_threshold:g}" in printed
+    assert chosen.forest_floor == lowest["forest_floor"]
+    assert (f"edge threshold {chosen.edge_threshold:g}, forest floor {chosen.forest_floor:g}"
+            in printed)
     with pytest.raises(SystemExit):  # argparse refuses the test split
         popout(["calibrate", "--shards", str(supervision_dir), "--checkpoint", str(calibrated),
                 "--split", "test"])

@@ -66,7 +66,7 @@ def _numpy_fps(points: np.ndarray, m: int) -> list[int]:
 def test_l_is_exactly_symmetric_on_mutual_knn_pairs(shapes):
     points = shapes[0]
     model = _trained_a_little(TINY, points)
-    knn_idx, L, _, inv_mass = predict_pairs(model, points)
+    knn_idx, L, _, inv_mass, _ = predict_pairs(model, points)
     slot = {(i, int(j)): s for i in range(len(points)) for s, j in enumerate(knn_idx[i])}
     mutual = [(i, j, s, slot[(j, i)]) for (i, j), s in slot.items() if (j, i) in slot]
     assert len(mutual) > len(points)
@@ -75,6 +75,14 @@ def test_l_is_exactly_symmetric_on_mutual_knn_pairs(shapes):
     assert np.array_equal(forward, backward)
     assert np.unique(forward).size > len(forward) // 4
     assert inv_mass.shape == (len(points),) and np.all(inv_mass > 0)
+
+
+def test_phi_is_l_at_a_full_edge(shapes):
+    points = shapes[0]
+    prediction = predict_pairs(_trained_a_little(TINY, points), points)
+    np.testing.assert_allclose(prediction.phi * prediction.W, prediction.L, rtol=1e-5,
+                               atol=1e-7)
+    assert prediction.phi.shape == prediction.L.shape and np.ptp(prediction.phi) > 0
 
 
 @pytest.mark.parametrize("kind", PAIR_FEATURES)
@@ -149,8 +157,8 @@ def test_no_alpha_ablation_has_no_edge_weight_and_no_w_term(shapes):
     points = shapes[0]
     model = LaplacianNet(dataclasses.replace(TINY, use_alpha=False)).eval()
     assert model.alpha is None
-    knn_idx, L, _, _ = predict_pairs(model, points)
-    assert L.shape == knn_idx.shape == (len(points), 32)
+    knn_idx, L, _, _, phi = predict_pairs(model, points)
+    assert L.shape == knn_idx.shape == (len(points), 32) and phi is None
     prediction = model(torch.from_numpy(points), torch.tensor([0, len(points)]),
                        torch.arange(4), torch.from_numpy(knn_idx[:4]))
     assert prediction.W is None

@@ -137,7 +137,7 @@ def test_checkpoints_load_weights_only_and_predict(supervision_dir, tmp_path):
     model, config = load_model(run / "best.pt", "cpu")
     assert config == TINY and not model.training
     points = np.random.default_rng(0).random((200, 3)).astype(np.float32) - 0.5
-    knn, L, _, inv_mass = predict_pairs(model, points)
+    knn, L, _, inv_mass, _ = predict_pairs(model, points)
     assert knn.shape == L.shape == (200, 32) and inv_mass.shape == (200,)
     assert np.isfinite(L).all() and (inv_mass > 0).all()
 
