@@ -9,6 +9,7 @@ from pathlib import Path
 
 from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
+from pipelines.errors import CommandError
 from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.calibration import DEFAULT_FLOORS, DEFAULT_THRESHOLDS, calibrate
 from pipelines.evaluation.figures import write_figures
@@ -77,7 +78,9 @@ def _evaluate(args: argparse.Namespace) -> int:
                         detail_shapes=args.figures, solver=settings)
     methods = _methods(args, settings)
     start = time.perf_counter()
-    cache = WeightCache(args.cache) if args.cache is not None else None
+    if args.retry_failures and args.cache is None:
+        raise CommandError("--retry-failures needs --cache: it retries the failures kept there")
+    cache = WeightCache(args.cache, args.retry_failures) if args.cache is not None else None
     with engine_from_args(args) as engine:
         result = evaluate(args.shards, methods, config, progress=not args.quiet, cache=cache,
                           engine=engine)
@@ -125,7 +128,11 @@ def add_evaluate(commands: argparse._SubParsersAction) -> None:
                         "with --split-by family); default: every shape")
     parser.add_argument("--cache", type=Path, default=None,
                         help="folder where the baselines keep their weights per shape, so a "
-                        "rerun (another checkpoint, more rows) recomputes only the network's")
+                        "rerun (another checkpoint, more rows) recomputes only the network's; "
+                        "a baseline's failure on a shape is kept there too")
+    parser.add_argument("--retry-failures", action="store_true",
+                        help="run the baselines again on the shapes where the cache holds "
+                        "their failure (a fTetWild timeout on a busy machine)")
     parser.add_argument("--deformations", type=int, default=4,
                         help="target deformations per shape (default 4)")
     parser.add_argument("--seed", type=int, default=0,

@@ -4,13 +4,16 @@ A baseline's weights depend only on the evaluated points, the handles and the so
 and the reconstruction baselines spend most of the benchmark's time (surface reconstruction and
 fTetWild per shape). With a cache, rerunning the benchmark for a new checkpoint or an ablation
 recomputes only the learned rows. fTetWild is not bit-reproducible from run to run, so reusing
-the cached weights also keeps the baseline rows of successive reports identical.
+the cached weights also keeps the baseline rows of successive reports identical. A method's
+failure on a shape (fTetWild timing out on an APSS surface costs 300 s) is kept as well, so a
+rerun reports it again instead of spending that time once more; `--retry-failures` tries again.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -33,9 +36,12 @@ class CachedWeights:
 
 @dataclass(frozen=True)
 class WeightCache:
-    """Weights stored as `ROOT/<method>/<key>.npz`, keyed by everything they depend on."""
+    """Weights stored as `ROOT/<method>/<key>.npz`, keyed by everything they depend on, and
+    failures as `<key>.failure.json` (ignored, so the method runs again, when
+    `retry_failures`)."""
 
     root: Path
+    retry_failures: bool = False
 
     def key(self, method: str, settings: tuple, points: np.ndarray,
             handles: np.ndarray) -> str:
@@ -59,6 +65,27 @@ class WeightCache:
                                      float(stored["weights_seconds"]))
         except (OSError, ValueError, KeyError):  # a damaged entry is recomputed, not trusted
             return None
+
+    def _failure_path(self, method: str, key: str) -> Path:
+        return self.root / method.replace("/", "_") / f"{key}.failure.json"
+
+    def load_failure(self, method: str, key: str) -> dict | None:
+        """The stored failure record, or None when there is none, it cannot be read or the
+        cache retries failures."""
+        if self.retry_failures:
+            return None
+        path = self._failure_path(method, key)
+        try:
+            record = json.loads(path.read_text())
+        except (OSError, ValueError):  # missing or damaged: the method runs again
+            return None
+        return record if isinstance(record, dict) else None
+
+    def store_failure(self, method: str, key: str, record: dict) -> None:
+        """Commit a failure record (`protocol._failure`'s fields) atomically."""
+        path = self._failure_path(method, key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, json.dumps(record, sort_keys=True).encode())
 
     def store(self, method: str, key: str, entry: CachedWeights) -> None:
         """Commit an entry atomically (a reader never sees a partial file)."""

@@ -260,18 +260,24 @@ def _compute_weights(run: _ShapeRun, name: str, method: WeightMethod,
 
 def _method_weights(run: _ShapeRun, name: str, method: WeightMethod, result: EvalResult,
                     cache: WeightCache | None) -> dict[int, CachedWeights]:
-    """Weights from the cache when every handle count is there, else computed (and cached)."""
+    """Weights from the cache when every handle count is there (as weights or as a failure),
+    else computed (and cached, failures too)."""
     if cache is None or not method.cacheable:
         return _compute_weights(run, name, method, result)
     settings = (method.given, run.config.solver.result_key)
     keys = {c: cache.key(name, settings, run.shape.points, run.handles[c])
             for c in run.config.handle_counts}
     stored = {c: cache.load(name, key) for c, key in keys.items()}
-    if all(entry is not None for entry in stored.values()):
-        return stored
+    failed = {c: cache.load_failure(name, key) for c, key in keys.items() if stored[c] is None}
+    if all(stored[c] is not None or failed[c] is not None for c in keys):
+        result.failures += [record for record in failed.values() if record is not None]
+        return {c: entry for c, entry in stored.items() if entry is not None}
+    first_new = len(result.failures)
     computed = _compute_weights(run, name, method, result)
     for count, entry in computed.items():
         cache.store(name, keys[count], entry)
+    for record in result.failures[first_new:]:
+        cache.store_failure(name, keys[record["handles"]], record)
     return computed
 
 

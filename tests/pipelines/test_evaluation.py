@@ -19,6 +19,7 @@ from scipy import sparse
 
 from pipelines.cli import main as popout
 from pipelines.data.index import RowRef, index_shards, spread, spread_shapes
+from pipelines.evaluation.baselines import BaselineFailure
 from pipelines.evaluation.cache import WeightCache
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
@@ -288,6 +289,28 @@ def test_cached_baseline_weights_are_reused(supervision_dir: Path, tmp_path: Pat
     assert calls["cached"] == 2 * n_shapes + 1
 
 
+def test_cached_baseline_failures_are_reported_again_not_rerun(supervision_dir: Path,
+                                                              tmp_path: Path) -> None:
+    calls = {"failing": 0}
+
+    def failing(shape: EvalShape) -> sparse.csr_array:
+        calls["failing"] += 1
+        raise BaselineFailure("failing", "fTetWild timed out after 300 s")
+
+    methods = {"failing": EnergyMethod(failing, cacheable=True)}
+    config = EvalConfig(handle_counts=(8, 16), deformations=1)
+    cache = WeightCache(tmp_path / "cache")
+    first = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
+    n_shapes = len(first.shapes)
+    assert calls["failing"] == n_shapes and len(first.failures) == 2 * n_shapes
+    again = evaluate(supervision_dir, methods, config, progress=False, cache=cache)
+    assert calls["failing"] == n_shapes
+    assert again.failures == first.failures
+    evaluate(supervision_dir, methods, config, progress=False,
+             cache=WeightCache(tmp_path / "cache", retry_failures=True))
+    assert calls["failing"] == 2 * n_shapes
+
+
 def test_max_shapes_spreads_over_the_split() -> None:
     refs = list(range(10))
     assert spread(refs, 3) == [0, 4, 9]  # type: ignore[arg-type]
@@ -416,6 +439,7 @@ def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,
         (base + ["--methods", "nope"], "unknown methods ['nope']"),
         (base + ["--max-shapes", "0"], "--max-shapes must be at least 1"),
         (base + ["--bbw-workers", "0"], "--bbw-workers must be at least 1"),
+        (base + ["--retry-failures"], "--retry-failures needs --cache"),
         (["evaluate", "--shards", str(tmp_path / "none"), "--out", str(tmp_path / "r"),
           "--methods", BASELINE], "does not exist"),
     ]
