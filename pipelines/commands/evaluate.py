@@ -187,7 +187,8 @@ def add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--floors", type=float, nargs="+", default=list(DEFAULT_FLOORS),
                         help="forest floors to try with each threshold: on a maximum spanning "
                         "forest by edge weight, pairs with a smaller weight take L = floor * "
-                        "phi, so that no point loses all its pairs (0: L as predicted)")
+                        "phi, so that no point loses all its pairs (0: L as predicted; "
+                        "default: 0 and 1)")
     parser.add_argument("--rule", default="union", choices=RULES,
                         help="assembly rule (union: keep a pair either point lists; mutual: "
                         "only pairs both list, as the public code)")

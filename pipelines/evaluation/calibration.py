@@ -24,7 +24,7 @@ from pipelines.inference.predict import (
 )
 
 DEFAULT_THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
-DEFAULT_FLOORS = (0.0,)
+DEFAULT_FLOORS = (0.0, 1.0)
 
 
 def calibrate(shards: Path | Sequence[Path], checkpoint: Path, config: EvalConfig,
