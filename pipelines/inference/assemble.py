@@ -19,7 +19,10 @@ zero on every pair of some points: a network trained on bodies and creatures gav
 a dense patch of one validation body alpha < 1e-6 on all their pairs, which cuts them off in A
 and fails BBW. Its phi there stays mostly positive (median 0.25, against 0.96 at the body's
 other edges and -0.46 at its non-edges), so on a maximum spanning forest by edge weight a pair
-whose alpha is below the floor takes L = floor * phi where phi is positive.
+whose alpha is below the floor takes L = floor * phi, and at least floor * 1% of the network's
+typical edge phi: a point whose only links the network also calls non-edges by phi must still
+be tied to something (a pair is on that forest with a low weight only when nothing better
+connects its ends), and a tie of 1% of an edge already makes BBW give it its neighbour's weights.
 
 The diagonal is minus the row's off-diagonal sum, so L has zero row sums (libigl's convention:
 negative semi-definite when the off-diagonals are mostly positive).
@@ -32,6 +35,8 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import minimum_spanning_tree
 
 RULES = ("mutual", "union")
+# The least L of a lifted forest pair, as a fraction of the network's typical edge phi.
+_LEAST_EDGE = 0.01
 
 
 def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str = "union",
@@ -54,9 +59,9 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
         weight from handles outside it).
     phi_pairs : [n, k] predicted L at a full edge (L_pairs = W_pairs * phi_pairs); needed for
         a forest floor.
-    forest_floor : on that spanning forest, pairs whose edge weight is below it and whose phi
-        is positive take L = forest_floor * phi, so that no point loses all its pairs (see the
-        module docstring); 0 leaves L as predicted.
+    forest_floor : on that spanning forest, pairs whose edge weight is below it take
+        L = forest_floor * max(phi, 1% of the median phi at pairs weighted 0.5 or more), so that
+        no point loses all its pairs (see the module docstring); 0 leaves L as predicted.
 
     Returns
     -------
@@ -84,14 +89,24 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
         if forest_floor > 0:
             phi = np.bincount(inverse, weights=np.asarray(phi_pairs, np.float64).ravel(),
                               minlength=len(keys)) / directions
-            lifted = forest & (weight < forest_floor) & (phi > 0)
-            values = np.where(lifted, forest_floor * phi, values)
+            least = _LEAST_EDGE * _typical_edge(phi, weight)
+            lifted = forest & (weight < forest_floor)
+            values = np.where(lifted, forest_floor * np.maximum(phi, least), values)
         keep &= (weight >= edge_threshold) | forest
     i, j, values = i[keep], j[keep], values[keep]
     off = sp.coo_matrix((np.concatenate([values, values]),
                          (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
     off = off.tocsr()
     return (off - sp.diags(np.asarray(off.sum(axis=1)).ravel())).tocsr()
+
+
+def _typical_edge(phi: np.ndarray, weight: np.ndarray) -> float:
+    """The median positive phi over pairs the network calls edges (weight >= 0.5); over every
+    pair with a positive phi when there are none, and 1 when no phi is positive."""
+    edges = phi[(weight >= 0.5) & (phi > 0)]
+    if edges.size == 0:
+        edges = phi[phi > 0]
+    return float(np.median(edges)) if edges.size else 1.0
 
 
 def _spanning_forest(n: int, keys: np.ndarray, weight: np.ndarray,

@@ -107,8 +107,8 @@ def test_threshold_drops_non_edges_but_never_disconnects() -> None:
 
 
 def test_forest_floor_reconnects_points_whose_edge_weights_all_vanished() -> None:
-    # A chain 0-1-2-3-4 of sure edges (W = 0.9). Point 5's pairs {4,5}, {3,5} have W ~ 1e-7
-    # though phi calls them edges; point 6's pairs {5,6}, {4,6} have W ~ 1e-7 and phi < 0.
+    # A chain 0-1-2-3-4 of sure edges (W = 0.9, phi = 1). Point 5's pairs {4,5}, {3,5} have
+    # W ~ 1e-7 though phi calls them edges; point 6's pairs {5,6}, {4,6} have W ~ 1e-7, phi < 0.
     knn = np.array([[1, 2], [0, 2], [1, 3], [2, 4], [3, 5], [4, 3], [5, 4]])
     W = np.array([[0.9, 0.2], [0.9, 0.9], [0.9, 0.9], [0.9, 0.9], [0.9, 1e-7], [1e-7, 1e-8],
                   [1e-7, 1e-8]])
@@ -120,9 +120,10 @@ def test_forest_floor_reconnects_points_whose_edge_weights_all_vanished() -> Non
                                  forest_floor=0.5).toarray()
     assert abs(plain[4, 5]) < 1e-6 and floored[4, 5] == pytest.approx(1.0)  # 0.5 * phi
     assert floored[3, 5] == plain[3, 5]                  # off the forest: as predicted
-    assert floored[5, 6] == plain[5, 6]                  # phi < 0: never lifted
+    assert abs(plain[5, 6]) < 1e-6                       # phi < 0: tied by 1% of an edge
+    assert floored[5, 6] == pytest.approx(0.5 * 0.01 * 1.0)
     off_forest = np.ones((7, 7), dtype=bool)
-    off_forest[[4, 5], [5, 4]] = False
+    off_forest[[4, 5, 5, 6], [5, 4, 6, 5]] = False
     np.testing.assert_array_equal(floored[off_forest & ~np.eye(7, dtype=bool)],
                                   plain[off_forest & ~np.eye(7, dtype=bool)])
     np.testing.assert_allclose(floored.sum(axis=1), 0.0, atol=1e-12)
