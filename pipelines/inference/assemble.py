@@ -131,7 +131,7 @@ def energy_matrix(L: sp.spmatrix, inv_mass: np.ndarray, eps: float = 1e-8) -> sp
     L M^-1 L is positive semi-definite (L symmetric, M^-1 positive); the small ridge makes it
     definite. eps is relative (to d) so it means the same whatever the scale of L and M. d is a
     median, not a mean, because a few outlying rows must not scale the ridge of all the others:
-    a network that predicted M^-1 up to 4e4 times its median on ~300 points of a body raised the
+    a network that predicted M^-1 up to 6e4 times its median on 279 points of a body raised the
     mean diagonal 1e7-fold, and a ridge of 12% of a typical row screened every handle's weight
     to zero on the far points.
     """
