@@ -12,15 +12,19 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from pipelines.evaluation.methods import EnergyMethod
 from pipelines.evaluation.protocol import EvalConfig, evaluate
+from pipelines.evaluation.shapes import EvalShape
 from pipelines.evaluation.tables import table_rows
 from pipelines.inference.predict import (
     InferenceSettings,
-    learned_energy,
+    PairPrediction,
     load_model,
+    predict_pairs,
+    prediction_energy,
 )
 
 DEFAULT_THRESHOLDS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
@@ -43,9 +47,19 @@ def calibrate(shards: Path | Sequence[Path], checkpoint: Path, config: EvalConfi
     solver = config.solver
     grid = [InferenceSettings(rule, t, f) for f in floors for t in thresholds]
 
+    latest: list[tuple[np.ndarray, PairPrediction]] = []
+
+    def predicted(shape: EvalShape) -> PairPrediction:
+        """The network's prediction for the shape's points, made once for every setting of the
+        grid (the evaluator runs all methods on one shape, on the same points array, before
+        the next)."""
+        if not latest or latest[0][0] is not shape.points:
+            latest[:] = [(shape.points, predict_pairs(model, shape.points))]
+        return latest[0][1]
+
     def method(inference: InferenceSettings) -> EnergyMethod:
-        return EnergyMethod(lambda shape: learned_energy(model, shape.points, inference,
-                                                         solver.eps), solver)
+        return EnergyMethod(lambda shape: prediction_energy(predicted(shape), inference,
+                                                            solver.eps), solver)
 
     methods = {f"{s.edge_threshold:g}/{s.forest_floor:g}": method(s) for s in grid}
     result = evaluate(shards, methods, config, progress=progress)

@@ -79,16 +79,20 @@ def assemble_laplacian(n: int, knn: np.ndarray, L_pairs: np.ndarray, rule: str =
     low, high = np.minimum(rows, cols), np.maximum(rows, cols)
     keys, inverse, directions = np.unique(low * n + high, return_inverse=True,
                                           return_counts=True)
-    values = np.bincount(inverse, weights=L_pairs.ravel(), minlength=len(keys)) / directions
+
+    def pair_mean(per_slot: np.ndarray) -> np.ndarray:
+        """A per-slot prediction [n, k] averaged over the (one or two) slots of each pair."""
+        flat = np.asarray(per_slot, np.float64).ravel()
+        return np.bincount(inverse, weights=flat, minlength=len(keys)) / directions
+
+    values = pair_mean(L_pairs)
     keep = directions == 2 if rule == "mutual" else directions >= 1
     i, j = keys // n, keys % n
     if edge_threshold > 0 or forest_floor > 0:
-        weight = np.bincount(inverse, weights=np.asarray(W_pairs, np.float64).ravel(),
-                             minlength=len(keys)) / directions
+        weight = pair_mean(W_pairs)
         forest = _spanning_forest(n, keys, weight, keep)
         if forest_floor > 0:
-            phi = np.bincount(inverse, weights=np.asarray(phi_pairs, np.float64).ravel(),
-                              minlength=len(keys)) / directions
+            phi = pair_mean(phi_pairs)
             least = _LEAST_EDGE * _typical_edge(phi, weight)
             lifted = forest & (weight < forest_floor)
             values = np.where(lifted, forest_floor * np.maximum(phi, least), values)

@@ -129,6 +129,11 @@ def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceS
 def learned_energy(model: LaplacianNet, points: np.ndarray, settings: InferenceSettings,
                    eps: float) -> sp.csr_matrix:
     """A = L M^-1 L + eps I from the network's prediction for normalized points."""
-    prediction = predict_pairs(model, points)
-    return energy_matrix(assemble_prediction(len(points), prediction, settings),
+    return prediction_energy(predict_pairs(model, points), settings, eps)
+
+
+def prediction_energy(prediction: PairPrediction, settings: InferenceSettings,
+                      eps: float) -> sp.csr_matrix:
+    """A = L M^-1 L + eps I from one prediction, so that several settings can share it."""
+    return energy_matrix(assemble_prediction(len(prediction.inv_mass), prediction, settings),
                          prediction.inv_mass, eps)
