@@ -24,12 +24,14 @@ from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
 from pipelines.evaluation.shapes import EvalShape, read_labels
 from pipelines.inference.assemble import assemble_laplacian, energy_matrix
 from pipelines.inference.predict import (
+    InferenceSettings,
     assemble_prediction,
     inference_settings,
     learned_energy,
     load_model,
     predict_pairs,
 )
+from pipelines.laplacian.network import LaplacianNet
 
 # Report groups: the fair comparison, the oracle-surface reconstructions, the error attribution.
 MAIN, ORACLE_SURFACE, ATTRIBUTION = "main", "oracle_surface", "attribution"
@@ -98,24 +100,91 @@ class EnergyMethod:
                                            self.settings.max_iter, self.settings.workers)
 
 
+# The energies below are frozen dataclasses, not closures, so that a method pickles into the
+# worker processes of `evaluate --workers N`.
+
+
+@dataclass(frozen=True)
+class GroundTruthEnergy:
+    """A from the shape's tet-mesh L and masses."""
+
+    eps: float
+
+    def __call__(self, shape: EvalShape) -> sparse.csr_array:
+        return energy_matrix(shape.L, 1.0 / shape.mass, self.eps)
+
+
+@dataclass(frozen=True)
+class LabelEnergy:
+    """A from the shape's stored labels at its KNN pairs, assembled by `rule`."""
+
+    rule: str
+    eps: float
+
+    def __call__(self, shape: EvalShape) -> sparse.csr_array:
+        labels = read_labels(shape.ref)
+        L = assemble_laplacian(len(shape.points), labels.knn, labels.L, self.rule)
+        return energy_matrix(L, labels.inv_mass, self.eps)
+
+
+@dataclass(frozen=True)
+class LearnedEnergy:
+    """A from the network's prediction for the points, assembled with `inference`."""
+
+    model: LaplacianNet
+    inference: InferenceSettings
+    eps: float
+
+    def __call__(self, shape: EvalShape) -> sparse.csr_array:
+        return learned_energy(self.model, shape.points, self.inference, self.eps)
+
+
+@dataclass(frozen=True)
+class MixedEnergy:
+    """A with one factor learned and the other from the stored labels: the learned L with
+    the true M^-1 (`learned_L`), else the true L with the learned M^-1."""
+
+    model: LaplacianNet
+    inference: InferenceSettings
+    eps: float
+    learned_L: bool  # noqa: N815 (the L of the Laplacian)
+
+    def __call__(self, shape: EvalShape) -> sparse.csr_array:
+        labels = read_labels(shape.ref)
+        predicted = predict_pairs(self.model, shape.points)
+        if self.learned_L:
+            L = assemble_prediction(len(shape.points), predicted, self.inference)
+            inv_mass = labels.inv_mass
+        else:
+            L = assemble_laplacian(len(shape.points), labels.knn, labels.L, self.inference.rule)
+            inv_mass = predicted.inv_mass
+        return energy_matrix(L, inv_mass, self.eps)
+
+
+@dataclass(frozen=True)
+class OperatorEnergy:
+    """A from a point-cloud Laplacian (L, mass) of the points."""
+
+    operator: PointLaplacian
+    eps: float
+
+    def __call__(self, shape: EvalShape) -> sparse.csr_array:
+        L, mass = self.operator(shape.points)
+        return energy_matrix(L, 1.0 / np.asarray(mass, dtype=np.float64), self.eps)
+
+
 def ground_truth_method(settings: SolverSettings = SolverSettings()) -> EnergyMethod:
     """BBW on the shape's ground-truth A from its tet-mesh L and masses (the reference)."""
-    return EnergyMethod(lambda shape: energy_matrix(shape.L, 1.0 / shape.mass, settings.eps),
-                        settings, "the ground-truth tet-mesh L and masses", ATTRIBUTION)
+    return EnergyMethod(GroundTruthEnergy(settings.eps), settings,
+                        "the ground-truth tet-mesh L and masses", ATTRIBUTION)
 
 
 def label_oracle_method(rule: str = "union",
                         settings: SolverSettings = SolverSettings()) -> EnergyMethod:
     """BBW on the A that the inference code assembles from the shape's stored labels at its
     KNN pairs: a perfect network's score, the floor that the assembly rule sets."""
-
-    def energy(shape: EvalShape) -> sparse.csr_array:
-        labels = read_labels(shape.ref)
-        L = assemble_laplacian(len(shape.points), labels.knn, labels.L, rule)
-        return energy_matrix(L, labels.inv_mass, settings.eps)
-
-    return EnergyMethod(energy, settings, f"ground-truth labels at the KNN pairs ({rule} rule)",
-                        ATTRIBUTION)
+    return EnergyMethod(LabelEnergy(rule, settings.eps), settings,
+                        f"ground-truth labels at the KNN pairs ({rule} rule)", ATTRIBUTION)
 
 
 def learned_method(checkpoint: Path, device: str = "cpu",
@@ -123,9 +192,8 @@ def learned_method(checkpoint: Path, device: str = "cpu",
     """BBW on the A the trained network predicts from the points alone, assembled with the
     inference settings stored in the checkpoint."""
     model, _ = load_model(checkpoint, torch.device(device))
-    inference = inference_settings(checkpoint)
-    return EnergyMethod(lambda shape: learned_energy(model, shape.points, inference,
-                                                     settings.eps), settings)
+    return EnergyMethod(LearnedEnergy(model, inference_settings(checkpoint), settings.eps),
+                        settings)
 
 
 def attribution_methods(checkpoint: Path, device: str = "cpu",
@@ -139,38 +207,21 @@ def attribution_methods(checkpoint: Path, device: str = "cpu",
     """
     model, _ = load_model(checkpoint, torch.device(device))
     inference = inference_settings(checkpoint)
-
-    def mixed(learned_L: bool) -> Callable[[EvalShape], sparse.csr_array]:
-        def energy(shape: EvalShape) -> sparse.csr_array:
-            labels = read_labels(shape.ref)
-            predicted = predict_pairs(model, shape.points)
-            if learned_L:
-                L = assemble_prediction(len(shape.points), predicted, inference)
-                inv_mass = labels.inv_mass
-            else:
-                L = assemble_laplacian(len(shape.points), labels.knn, labels.L, inference.rule)
-                inv_mass = predicted.inv_mass
-            return energy_matrix(L, inv_mass, settings.eps)
-        return energy
-
     return {
         "labels": label_oracle_method(inference.rule, settings),
-        "learned_L+true_M": EnergyMethod(mixed(True), settings,
-                                         "the points; the stored inverse masses", ATTRIBUTION),
-        "true_L+learned_M": EnergyMethod(mixed(False), settings,
-                                         "the points; the stored L labels", ATTRIBUTION),
+        "learned_L+true_M": EnergyMethod(MixedEnergy(model, inference, settings.eps, True),
+                                         settings, "the points; the stored inverse masses",
+                                         ATTRIBUTION),
+        "true_L+learned_M": EnergyMethod(MixedEnergy(model, inference, settings.eps, False),
+                                         settings, "the points; the stored L labels",
+                                         ATTRIBUTION),
     }
 
 
 def laplacian_method(operator: PointLaplacian,
                      settings: SolverSettings = SolverSettings()) -> EnergyMethod:
     """BBW on A = L M^-1 L + eps I from a point-cloud Laplacian (L, mass) of the points."""
-
-    def energy(shape: EvalShape) -> sparse.csr_array:
-        L, mass = operator(shape.points)
-        return energy_matrix(L, 1.0 / np.asarray(mass, dtype=np.float64), settings.eps)
-
-    return EnergyMethod(energy, settings, cacheable=True)
+    return EnergyMethod(OperatorEnergy(operator, settings.eps), settings, cacheable=True)
 
 
 @dataclass(frozen=True)

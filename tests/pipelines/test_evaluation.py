@@ -28,11 +28,14 @@ from pipelines.evaluation.methods import (
     MAIN,
     EnergyMethod,
     SolverSettings,
+    attribution_methods,
     ground_truth_method,
     label_oracle_method,
+    learned_method,
 )
 from pipelines.evaluation.protocol import (
     EvalConfig,
+    EvalResult,
     correspondence_targets,
     evaluate,
 )
@@ -41,6 +44,7 @@ from pipelines.evaluation.tables import write_tables
 from pipelines.inference.predict import InferenceSettings, inference_settings
 from pipelines.laplacian.checkpoints import load_checkpoint
 from pipelines.training.cli import main as train
+from schemas.engines import LocalEngine
 from tests.conftest import run_datagen
 from tests.fixtures.pictures import pixels, saturated
 
@@ -382,6 +386,28 @@ def test_popout_evaluate_end_to_end(supervision_dir: Path, checkpoint: Path,
     assert methods("attribution.csv") == ["labels", "learned_L+true_M", "true_L+learned_M"]
     report = (out / "report.md").read_text()
     assert "- **poisson@surface**: the exact input surface's vertices" in report
+
+
+def test_worker_processes_give_the_in_process_records(supervision_dir: Path,
+                                                     checkpoint: Path) -> None:
+    """Every kind of method pickles into the pool's spawned workers, and the shapes come back
+    scored as in one process."""
+    config = EvalConfig(handle_counts=(8,), deformations=1, seed=5)
+    methods = {"learned": learned_method(checkpoint, settings=SETTINGS),
+               BASELINE: BASELINES[BASELINE](SETTINGS),
+               **attribution_methods(checkpoint, settings=SETTINGS)}
+    alone = evaluate(supervision_dir, methods, config, progress=False)
+    pooled = evaluate(supervision_dir, methods, config, progress=False,
+                      engine=LocalEngine(workers=2))
+    assert not alone.failures and not pooled.failures
+    assert len(pooled.records) == len(alone.records) > 0
+
+    def keys(result: EvalResult) -> list[tuple[str, str]]:
+        return [(r["mesh_id"], r["method"]) for r in result.records]
+
+    assert keys(pooled) == keys(alone)
+    np.testing.assert_allclose([r["weight_l1"] for r in pooled.records],
+                               [r["weight_l1"] for r in alone.records], rtol=1e-6)
 
 
 def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
