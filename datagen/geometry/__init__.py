@@ -17,7 +17,9 @@ from datagen.geometry.meshes import (
 from datagen.geometry.operators import (
     Operators,
     check_operators,
+    check_pieces,
     negative_fraction,
+    piece_labels,
     tet_operators,
     volume_operators,
 )
@@ -33,6 +35,7 @@ __all__ = [
     "TetMesh",
     "TetParams",
     "check_operators",
+    "check_pieces",
     "check_surface",
     "is_watertight",
     "knn_pairs",
@@ -41,6 +44,7 @@ __all__ = [
     "negative_fraction",
     "normalize",
     "pair_labels",
+    "piece_labels",
     "signed_volumes",
     "tet_operators",
     "tetrahedralize",

@@ -8,6 +8,7 @@ from pathlib import Path
 import igl
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from datagen.geometry.errors import InputError
 from datagen.geometry.tetwild import TetMesh, TetParams, signed_volumes, tetrahedralize
@@ -60,6 +61,32 @@ def check_operators(ops: Operators, vertices: np.ndarray, tets: np.ndarray) -> N
         raise InputError(
             "operators", f"{int((volumes <= 0).sum())} tets have non-positive volume"
         )
+
+
+def piece_labels(n_vertices: int, cells: np.ndarray) -> np.ndarray:
+    """Connected piece of each of n vertices, the vertices of one cell (a tet, a face) being
+    connected; vertices in no cell are pieces of their own."""
+    cells = np.asarray(cells, dtype=np.int64)
+    rows = np.repeat(cells[:, :1], cells.shape[1] - 1, axis=1).ravel()
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cells[:, 1:].ravel())),
+                          shape=(n_vertices, n_vertices))
+    return connected_components(graph, directed=False)[1]
+
+
+def check_pieces(L: sp.spmatrix, surface_vertices: int, surface_faces: np.ndarray) -> None:
+    """Raise InputError when the volume that L couples is in more pieces than the surface it
+    was made from: fTetWild lost the volume joining them (seen on thin raised limbs of one-body
+    multipeds, the pieces 3-17% of the shape's size apart), and a cut body has neither its own
+    Laplacian nor its own weights."""
+    solid = np.bincount(connected_components(sp.csr_matrix(L) != 0, directed=False)[1])
+    used = np.unique(surface_faces)
+    bodies = len(np.unique(piece_labels(surface_vertices, surface_faces)[used]))
+    if len(solid) > bodies:
+        raise InputError(
+            "operators", f"the tet mesh is in {len(solid)} pieces where the surface has "
+            f"{bodies} (the largest holds {solid.max() / solid.sum():.1%} of the tet vertices): "
+            "fTetWild lost the volume that joins them (a thin or self-crossing part); try "
+            "another --quality or thicken the part")
 
 
 def negative_fraction(L: sp.csr_matrix) -> float:

@@ -11,7 +11,12 @@ from typing import Any
 import numpy as np
 
 from datagen.geometry.meshes import is_watertight, load_mesh, normalize
-from datagen.geometry.operators import check_operators, negative_fraction, tet_operators
+from datagen.geometry.operators import (
+    check_operators,
+    check_pieces,
+    negative_fraction,
+    tet_operators,
+)
 from datagen.geometry.pairs import pair_labels
 from datagen.geometry.tetwild import PRESETS, TetParams, signed_volumes
 from datagen.jobs.splits import item_split
@@ -55,6 +60,7 @@ def supervise_item(item: InputItem, params: dict[str, Any]) -> dict[str, list[di
         threads=params["threads"],
     )
     check_operators(ops, tet.vertices, tet.tets)
+    check_pieces(ops.L, len(normalized.vertices), np.asarray(normalized.faces))
     labels = pair_labels(tet.vertices, ops.L, params["k"])
     rows, cols, vals = upper_triangle(ops.L)
     inv_mass = 1.0 / ops.mass

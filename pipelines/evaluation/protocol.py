@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from datagen.geometry import check_pieces
 from pipelines.data.index import index_shards, spread_shapes
 from pipelines.deform.blend import deform_points, random_smooth_displacements
 from pipelines.deform.handles import closest_surface_points, farthest_point_handles, transfer_points
@@ -307,9 +308,12 @@ def _run_method(run: _ShapeRun, name: str, method: WeightMethod, result: EvalRes
 
 
 def _reference(run: _ShapeRun, result: EvalResult, detail: ShapeDetail | None) -> bool:
-    """Reference weights and deformations from the ground-truth A; False if they fail."""
+    """Reference weights and deformations from the ground-truth A; False if they fail, or if
+    the ground-truth tet mesh is a cut body (`check_pieces`)."""
     start = time.perf_counter()
     try:
+        surface = run.shape.surface
+        check_pieces(run.shape.L, len(surface.vertices), surface.faces)
         solver = ground_truth_method(run.config.solver).prepare(run.shape)
         for count in run.config.handle_counts:
             weights = _check_weights(solver(run.handles[count]), len(run.shape.points), count)

@@ -15,10 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from datagen.geometry import InputError, TetParams, tet_operators
+from datagen.geometry import InputError, TetParams, piece_labels, tet_operators
 from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.handles import handle_regions
 from pipelines.evaluation.baselines import BaselineFailure, as_points
@@ -137,7 +136,7 @@ def surface_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray, method: str,
         raise BaselineFailure(method, "the tet mesh has non-positive masses")
     tet_ids, bary = tet_interpolation(points, tet_V, tet_T)
     return TetReconstruction(method, points, tet_V, tet_T, energy_matrix(L, 1.0 / mass, eps),
-                             _tet_components(len(tet_V), tet_T), tet_ids, bary)
+                             piece_labels(len(tet_V), tet_T), tet_ids, bary)
 
 
 def tet_interpolation(points: np.ndarray, tet_V: np.ndarray,
@@ -183,10 +182,3 @@ def _tetrahedralize(method: str, V: np.ndarray, F: np.ndarray, cache_dir: Path |
         except InputError as err:
             raise BaselineFailure(method, err.message) from err
     return tet.vertices, tet.tets.astype(np.int64), ops.L, ops.mass
-
-
-def _tet_components(n: int, tets: np.ndarray) -> np.ndarray:
-    """Connected-component label of each of n vertices, vertices of one tet being connected."""
-    rows = np.repeat(tets[:, :1], 3, axis=1).ravel()
-    graph = sp.coo_matrix((np.ones(len(rows)), (rows, tets[:, 1:].ravel())), shape=(n, n))
-    return connected_components(graph, directed=False)[1]
