@@ -76,8 +76,8 @@ def piece_labels(n_vertices: int, cells: np.ndarray) -> np.ndarray:
 def check_pieces(L: sp.spmatrix, surface_vertices: int, surface_faces: np.ndarray) -> None:
     """Raise InputError when the volume that L couples is in more pieces than the surface it
     was made from: fTetWild lost the volume joining them (seen on thin raised limbs of one-body
-    multipeds, the pieces 3-17% of the shape's size apart), and a cut body has neither its own
-    Laplacian nor its own weights."""
+    multipeds, the pieces 0.03-0.17 apart in the unit-sphere frame), and a cut body has
+    neither its own Laplacian nor its own weights."""
     solid = np.bincount(connected_components(sp.csr_matrix(L) != 0, directed=False)[1])
     used = np.unique(surface_faces)
     bodies = len(np.unique(piece_labels(surface_vertices, surface_faces)[used]))
