@@ -103,21 +103,24 @@ def _solve_on_support(problem: HandleProblem, f: np.ndarray, screened: Progress)
     for _ in range(settings.support_rounds):
         if keep.sum() > settings.max_support_fraction * len(x) or steps >= max_iter:
             break
-        support = np.flatnonzero(keep)
-        A_ss = A[support][:, support].tocsr()
-        run = interior_point(A_ss, f[support],
-                             started(tuple(v[support] for v in screened.point), steps),
-                             ShiftedCholesky(A_ss), tol, max_iter, settings)
-        steps = run.steps
-        if not run.converged:
-            break
-        weights = np.zeros(len(x))
-        weights[support] = run.estimate
+        weights, change = np.zeros(len(x)), 0.0
+        # An empty support (every weight decaying, as for a handle alone in its part) leaves
+        # the all-zero candidate, checked like any other.
+        if keep.any():
+            support = np.flatnonzero(keep)
+            A_ss = A[support][:, support].tocsr()
+            run = interior_point(A_ss, f[support],
+                                 started(tuple(v[support] for v in screened.point), steps),
+                                 ShiftedCholesky(A_ss), tol, max_iter, settings)
+            steps = run.steps
+            if not run.converged:
+                break
+            weights[support], change = run.estimate, run.change
         gradient, zeros = cleaned_gradient(A, f, weights, tol), ~keep
         wrong = (zeros & wants_weight(A, gradient, tol, settings.kkt_slack)) | under_a_lobe(
             problem.energy, gradient, zeros, tol)
         if not wrong.any():
-            return weights, steps, run.change, True
+            return weights, steps, change, True
         keep |= grown(rings, wrong, settings.regrow)
     # The full iteration goes on from the screened point (with the budget spent, it takes no
     # step and reports that point unconverged).

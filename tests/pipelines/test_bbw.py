@@ -208,6 +208,22 @@ def test_an_energy_singular_on_the_free_vertices_is_reported() -> None:
         bbw_weights(sp.csr_matrix(np.ones((4, 4))), np.array([0]))
 
 
+@pytest.mark.parametrize("screen_steps", [3, 5])
+def test_a_handle_alone_in_its_part_gets_zero_weight_elsewhere(problem, screen_steps: int) -> None:
+    # A handle on an isolated vertex pulls on no free vertex, so its weight decays everywhere
+    # and the support reduction is left with no vertex to solve on. Seen at the default
+    # settings on a ball-pivoting mesh of an anny test shape; fewer screening steps bring it
+    # about on the capsule.
+    A, handles = problem
+    n = A.shape[0]
+    lone = sp.block_diag([A, sp.eye(1) * A.diagonal().mean()]).tocsr()
+    solution = solve_bbw(lone, np.append(handles, n), workers=1,
+                         settings=BBWSettings(screen_steps=screen_steps))
+    assert (solution.weights[:n, -1] == 0).all() and solution.weights[n, -1] == 1
+    reference = solve_bbw(A, handles, workers=1)
+    assert np.abs(solution.weights[:n, :-1] - reference.weights).max() <= DEFAULT_TOL_ERROR
+
+
 @pytest.mark.parametrize("margin", [3, 0])
 def test_support_reduction_matches_igl_bbw(long_mesh, margin: int) -> None:
     # margin 0 (around the decaying weights and the suspects) keeps too few vertices free, so
