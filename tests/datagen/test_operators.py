@@ -20,15 +20,8 @@ from datagen.geometry import (
 def cube_tets(offset: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """The unit cube at x = offset as 6 positively oriented tets (one per axis order)."""
     vertices = np.array(list(itertools.product([0.0, 1.0], repeat=3))) + [offset, 0, 0]
-    tets = []
-    for order in itertools.permutations((4, 2, 1)):  # bit of x, y, z in the vertex index
-        corner = 0
-        tet = [0]
-        for bit in order:
-            corner += bit
-            tet.append(corner)
-        tets.append(tet)
-    tets = np.array(tets)
+    # Each tet walks from corner 0 to corner 7 adding the bits of x, y, z (4, 2, 1) in one order.
+    tets = np.array([np.cumsum((0, *order)) for order in itertools.permutations((4, 2, 1))])
     flip = signed_volumes(vertices, tets) < 0
     tets[flip] = tets[flip][:, [1, 0, 2, 3]]
     return vertices, tets
