@@ -20,7 +20,7 @@ from scipy import sparse
 from pipelines.deform.bbw import bbw_weights
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets
-from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
+from pipelines.evaluation.baselines.surfaces import ORIENTATION, RECONSTRUCTIONS
 from pipelines.evaluation.shapes import EvalShape, read_labels
 from pipelines.inference.assemble import assemble_laplacian, energy_matrix
 from pipelines.inference.predict import (
@@ -43,11 +43,17 @@ PointLaplacian = Callable[[np.ndarray], tuple[sparse.spmatrix, np.ndarray]]
 
 class WeightMethod(Protocol):
     """Anything that turns a shape's points and handles into weights, and says what of the
-    shape it reads (`given`) and which table of the report it belongs to (`group`)."""
+    shape it reads (`given`), which table of the report it belongs to (`group`), and, when its
+    weights may be cached, what besides the points, handles and solver settings they depend on
+    (`cache_settings`)."""
 
     given: str
     group: str
     cacheable: bool
+
+    @property
+    def cache_settings(self) -> tuple:
+        """Part of the cache key: change it when the method's computation changes."""
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         """Per-shape work; returns handle indices [h] -> weights [n, h]."""
@@ -93,6 +99,10 @@ class EnergyMethod:
     given: str = POINTS
     group: str = MAIN
     cacheable: bool = False
+
+    @property
+    def cache_settings(self) -> tuple:
+        return (self.given,)
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         A = self.energy(shape)
@@ -252,9 +262,14 @@ class ReconstructionMethod:
     def cacheable(self) -> bool:
         return True
 
+    @property
+    def cache_settings(self) -> tuple:
+        return self.given, ORIENTATION
+
     def prepare(self, shape: EvalShape) -> WeightSolver:
         sample = shape.surface.vertices if self.oracle_surface else shape.points
-        tets = reconstruct_tets(shape.points, sample, self.reconstruction, self.settings.eps)
+        tets = reconstruct_tets(shape.points, sample, self.reconstruction,
+                                fills_volume=not self.oracle_surface, eps=self.settings.eps)
         return lambda handles: tets.weights(handles, self.settings.tol, self.settings.max_iter,
                                             self.settings.workers)
 

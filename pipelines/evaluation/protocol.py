@@ -265,7 +265,7 @@ def _method_weights(run: _ShapeRun, name: str, method: WeightMethod, result: Eva
     else computed (and cached, failures too)."""
     if cache is None or not method.cacheable:
         return _compute_weights(run, name, method, result)
-    settings = (method.given, run.config.solver.result_key)
+    settings = (*method.cache_settings, run.config.solver.result_key)
     keys = {c: cache.key(name, settings, run.shape.points, run.handles[c])
             for c in run.config.handle_counts}
     stored = {c: cache.load(name, key) for c, key in keys.items()}

@@ -72,7 +72,7 @@ def poles(points: np.ndarray) -> np.ndarray:
 @pytest.mark.parametrize("method", RECONSTRUCTIONS)
 def test_reconstruction_weights_on_a_volumetric_cloud(method: str, volume_points: np.ndarray,
                                                       points: np.ndarray) -> None:
-    tets = reconstruct_tets(volume_points, points, method)
+    tets = reconstruct_tets(volume_points, points, method, fills_volume=False)
     assert_falls_along_height(volume_points, tets.weights(poles(volume_points), tol=1e-6))
 
 
@@ -80,7 +80,7 @@ def test_pinned_tet_vertices_hold_their_handles_weight(volume_points: np.ndarray
                                                       points: np.ndarray) -> None:
     """With pin=6 each handle holds its 6 nearest tet vertices at 1: query points placed on
     those vertices read exactly 1, and the weights still fall along the capsule."""
-    tets = reconstruct_tets(volume_points, points, "marching_cubes")
+    tets = reconstruct_tets(volume_points, points, "marching_cubes", fills_volume=False)
     query = np.vstack([volume_points, tets.vertices])
     found, bary = tet_interpolation(query, tets.vertices, tets.tets)
     tets = dataclasses.replace(tets, points=query, point_tets=found, point_bary=bary)
@@ -108,7 +108,7 @@ def test_reconstruction_drops_components_without_handles(volume_points: np.ndarr
     offset = np.array([1.5, 0.0, 0.0])
     debris = np.vstack([points, points[::4] * 0.4 + offset])
     query = np.vstack([volume_points, offset])
-    tets = reconstruct_tets(query, debris, "marching_cubes")
+    tets = reconstruct_tets(query, debris, "marching_cubes", fills_volume=False)
     assert len(np.unique(tets.component)) >= 2
     handles = farthest_point_handles(volume_points, HANDLES, seed=0)
     weights = tets.weights(handles, tol=1e-6)

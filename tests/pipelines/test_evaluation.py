@@ -291,6 +291,10 @@ def test_cached_baseline_weights_are_reused(supervision_dir: Path, tmp_path: Pat
     entries[0].write_bytes(b"partial")
     evaluate(supervision_dir, methods, config, progress=False, cache=cache)
     assert calls["cached"] == 2 * n_shapes + 1
+    # A method whose cache settings changed (another input, another normal orientation) misses.
+    changed = {"cached": dataclasses.replace(methods["cached"], given="the points, resampled")}
+    evaluate(supervision_dir, changed, config, progress=False, cache=cache)
+    assert calls["cached"] == 3 * n_shapes + 1
 
 
 def test_cached_baseline_failures_are_reported_again_not_rerun(supervision_dir: Path,

@@ -106,20 +106,22 @@ class TetReconstruction:
         return tet_ids, all_bary
 
 
-def reconstruct_tets(points: np.ndarray, surface_points: np.ndarray, method: str,
-                     eps: float = 1e-8, cache_dir: Path | None = None) -> TetReconstruction:
-    """Reconstruct a surface from `surface_points`, tetrahedralize it, and locate `points`.
+def reconstruct_tets(points: np.ndarray, sample: np.ndarray, method: str, *,
+                     fills_volume: bool, eps: float = 1e-8,
+                     cache_dir: Path | None = None) -> TetReconstruction:
+    """Reconstruct a surface from `sample`, tetrahedralize it, and locate `points`.
 
     Parameters
     ----------
     points : [n, 3] points the weights are wanted on (they may fill the volume).
-    surface_points : [s, 3] a sample of the shape's surface, unoriented; the reconstruction's
-        input (see `reconstruct_surface`).
+    sample : [s, 3] unoriented points the surface is reconstructed from (see
+        `reconstruct_surface`).
     method : one of `RECONSTRUCTIONS`.
+    fills_volume : whether `sample` fills the shape's volume or lies on its surface.
     eps : relative ridge of A (see `energy_matrix`).
     cache_dir : where fTetWild's meshes are cached by content hash (None: not kept).
     """
-    V, F = reconstruct_surface(surface_points, method)
+    V, F = reconstruct_surface(sample, method, fills_volume=fills_volume)
     return surface_tets(points, V, F, method, eps, cache_dir)
 
 

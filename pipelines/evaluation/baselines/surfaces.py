@@ -1,4 +1,4 @@
-"""Surface reconstruction from unoriented points: normals are estimated and oriented (Open3D),
+"""Surface reconstruction from unoriented points: normals are estimated (Open3D) and oriented,
 then "poisson" or "ball_pivoting" (Open3D), "apss" (MeshLab's algebraic point set surfaces) or
 "marching_cubes" (scikit-image, on an implicit fitted to the oriented points)."""
 
@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import open3d as o3d
 import pymeshlab
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 from skimage.measure import marching_cubes
 
 from pipelines.evaluation.baselines import BaselineFailure, as_points
@@ -23,10 +23,14 @@ _GRID = 48
 # the filter radius, and at 48 cells it kept only a patch of a 13k-vertex body (at 200 all of
 # it, in about 1 s).
 _APSS_GRID = 200
+# How normals are oriented, part of the reconstruction baselines' cache key: change it when
+# `_oriented_normals` changes.
+ORIENTATION = "volume: away from the neighbours' centroid; surface: propagated, hull sign"
 
 
-def reconstruct_surface(points: np.ndarray, method: str) -> tuple[np.ndarray, np.ndarray]:
-    """Triangle surface (V, F) from points with estimated, consistently oriented normals.
+def reconstruct_surface(points: np.ndarray, method: str, *,
+                        fills_volume: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle surface (V, F) from points with estimated, outward-oriented normals.
 
     - "poisson": Open3D screened Poisson (depth 7), cropped to the points' bounding box.
     - "ball_pivoting": Open3D ball pivoting with radii 1.5, 3 and 6 mean neighbour spacings.
@@ -34,11 +38,15 @@ def reconstruct_surface(points: np.ndarray, method: str) -> tuple[np.ndarray, np
     - "marching_cubes": scikit-image marching cubes of the signed distance to the nearest
       oriented point, its sign (and, near the points, its value) from Hoppe et al. 1992's
       tangent-plane distance n_j . (x - p_j).
+
+    `fills_volume` says whether the points fill the shape's volume (a tet mesh's vertices, as
+    the evaluator gives) or sample only its surface; it picks the orientation rule (see
+    `oriented_normals`).
     """
     if method not in RECONSTRUCTIONS:
         raise ValueError(f"method must be one of {RECONSTRUCTIONS}, got {method!r}")
     points = as_points(points)
-    normals = _oriented_normals(points)
+    normals = oriented_normals(points, fills_volume=fills_volume)
     build: dict[str, Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]] = {
         "poisson": _poisson, "ball_pivoting": _ball_pivoting, "apss": _apss,
         "marching_cubes": _implicit_marching_cubes,
@@ -49,14 +57,32 @@ def reconstruct_surface(points: np.ndarray, method: str) -> tuple[np.ndarray, np
     return np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
 
 
-def _oriented_normals(points: np.ndarray) -> np.ndarray:
-    """PCA normals, propagated to a consistent orientation, flipped to point mostly outward."""
+def oriented_normals(points: np.ndarray, *, fills_volume: bool) -> np.ndarray:
+    """PCA normals of `_NORMAL_NEIGHBOURS` neighbours, each turned to point out of the shape.
+
+    A point on the boundary of a cloud that fills a volume has its neighbours on the inner
+    side, so each normal points away from its neighbours' centroid: a local rule, right for
+    about 94% of the boundary points of anny bodies. Propagating one orientation over the
+    k-nearest-neighbour graph (Open3D's consistent tangent plane) gets 25% of them wrong on
+    such a cloud, as its graph links the boundary through the interior points, and a single
+    global sign then flipped whole bodies.
+
+    A surface sample has no inner side (the centroid falls outward on concave parts), so its
+    orientation is propagated, and its sign set by the convex hull: the hull's facets face
+    outward, and so should the normals of their vertices.
+    """
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(_NORMAL_NEIGHBOURS))
+    if fills_volume:
+        normals = np.asarray(cloud.normals)
+        _, neighbours = cKDTree(points).query(points, _NORMAL_NEIGHBOURS)
+        away = points - points[neighbours].mean(axis=1)
+        return np.where(np.einsum("ij,ij->i", normals, away)[:, None] >= 0, normals, -normals)
     cloud.orient_normals_consistent_tangent_plane(_NORMAL_NEIGHBOURS)
     normals = np.asarray(cloud.normals)
-    outward = np.einsum("ij,ij->i", normals, points - points.mean(axis=0)).sum()
-    return normals if outward >= 0 else -normals
+    hull = ConvexHull(points)
+    facing = np.einsum("fkj,fj->", normals[hull.simplices], hull.equations[:, :3])
+    return normals if facing >= 0 else -normals
 
 
 def _open3d_cloud(points: np.ndarray, normals: np.ndarray) -> o3d.geometry.PointCloud:
