@@ -264,7 +264,7 @@ class ReconstructionMethod:
 
     @property
     def cache_settings(self) -> tuple:
-        return self.given, ORIENTATION
+        return self.given, ORIENTATION[not self.oracle_surface]
 
     def prepare(self, shape: EvalShape) -> WeightSolver:
         sample = shape.surface.vertices if self.oracle_surface else shape.points

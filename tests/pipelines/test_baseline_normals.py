@@ -1,7 +1,7 @@
-"""The reconstruction baselines' normals point out of the shape: on a cloud that fills a
-winged creature's volume (its fTetWild vertices), where propagating one orientation over the
-neighbour graph left a third of them inward, and, with the right global sign, on a sample of
-its surface."""
+"""The reconstruction baselines' normals point out of the shape, on a winged creature (flat
+wings, fin and ears): on a cloud that fills its volume (its fTetWild vertices), where
+propagating one orientation over the neighbour graph left a third of them inward, and on a
+sample of its surface, where propagation had 20% inward."""
 
 from __future__ import annotations
 
@@ -18,9 +18,6 @@ from pipelines.evaluation.baselines.surfaces import oriented_normals
 
 # Share of the boundary points whose normal must face the same way as the surface's.
 OUTWARD = 0.9
-# The same on a surface sample, where propagation mixes up the two faces of the thin wings
-# (0.80 measured; 0.20 would be the right orientation with the wrong global sign).
-OUTWARD_SURFACE = 0.75
 
 
 @pytest.fixture(scope="module")
@@ -52,4 +49,4 @@ def test_normals_of_a_volume_filling_cloud_point_outward(winged: trimesh.Trimesh
 def test_normals_of_a_surface_sample_point_outward(winged: trimesh.Trimesh) -> None:
     points, _ = trimesh.sample.sample_surface(winged, 4000, seed=0)
     normals = oriented_normals(points, fills_volume=False)
-    assert outward_share(winged, points, normals, 1e-6) >= OUTWARD_SURFACE
+    assert outward_share(winged, points, normals, 1e-6) >= OUTWARD

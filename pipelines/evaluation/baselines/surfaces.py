@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import open3d as o3d
 import pymeshlab
-from scipy.spatial import ConvexHull, cKDTree
+from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
 from pipelines.evaluation.baselines import BaselineFailure, as_points
@@ -23,9 +23,15 @@ _GRID = 48
 # the filter radius, and at 48 cells it kept only a patch of a 13k-vertex body (at 200 all of
 # it, in about 1 s).
 _APSS_GRID = 200
-# How normals are oriented, part of the reconstruction baselines' cache key: change it when
-# `_oriented_normals` changes.
-ORIENTATION = "volume: away from the neighbours' centroid; surface: propagated, hull sign"
+# Cameras voting on a surface sample's orientation, at this many bounding radii from its
+# centre, and the hidden-point-removal radius (in bounding radii): on a winged creature's surface
+# sample 100-1000 radii gave 97.6% outward normals, 10 and 10000 gave 86% and 83%.
+_VIEWS = 32
+_CAMERA_DISTANCE = 3.0
+_HPR_RADIUS = 300.0
+# How `oriented_normals` orients a volume-filling cloud and a surface sample, part of the
+# reconstruction baselines' cache key: change a rule's name when its computation changes.
+ORIENTATION = {True: "away from the neighbours' centroid", False: "toward 32 views"}
 
 
 def reconstruct_surface(points: np.ndarray, method: str, *,
@@ -63,26 +69,57 @@ def oriented_normals(points: np.ndarray, *, fills_volume: bool) -> np.ndarray:
     A point on the boundary of a cloud that fills a volume has its neighbours on the inner
     side, so each normal points away from its neighbours' centroid: a local rule, right for
     about 94% of the boundary points of anny bodies. Propagating one orientation over the
-    k-nearest-neighbour graph (Open3D's consistent tangent plane) gets 25% of them wrong on
-    such a cloud, as its graph links the boundary through the interior points, and a single
-    global sign then flipped whole bodies.
+    k-nearest-neighbour graph (Open3D's consistent tangent plane) got 25% of them wrong on
+    such a cloud, as the graph links the boundary through the interior, and a single global
+    sign then flipped whole bodies.
 
-    A surface sample has no inner side (the centroid falls outward on concave parts), so its
-    orientation is propagated, and its sign set by the convex hull: the hull's facets face
-    outward, and so should the normals of their vertices.
+    A surface sample has no inner side (the centroid falls outward on concave parts), and
+    propagation mixes up the two faces of thin parts (80% right on a winged creature), so its
+    normals face the viewpoints that see them (`_visible_orientation`: 98% there).
     """
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(_NORMAL_NEIGHBOURS))
-    if fills_volume:
-        normals = np.asarray(cloud.normals)
-        _, neighbours = cKDTree(points).query(points, _NORMAL_NEIGHBOURS)
-        away = points - points[neighbours].mean(axis=1)
-        return np.where(np.einsum("ij,ij->i", normals, away)[:, None] >= 0, normals, -normals)
-    cloud.orient_normals_consistent_tangent_plane(_NORMAL_NEIGHBOURS)
     normals = np.asarray(cloud.normals)
-    hull = ConvexHull(points)
-    facing = np.einsum("fkj,fj->", normals[hull.simplices], hull.equations[:, :3])
-    return normals if facing >= 0 else -normals
+    if not fills_volume:
+        return _visible_orientation(cloud, points, normals)
+    _, neighbours = cKDTree(points).query(points, _NORMAL_NEIGHBOURS)
+    away = points - points[neighbours].mean(axis=1)
+    return np.where(np.einsum("ij,ij->i", normals, away)[:, None] >= 0, normals, -normals)
+
+
+def _visible_orientation(cloud: o3d.geometry.PointCloud, points: np.ndarray,
+                         normals: np.ndarray) -> np.ndarray:
+    """Normals turned toward the viewpoints that see their points, by a vote over
+    `_VIEWS` cameras on a sphere (Open3D's hidden point removal, Katz et al. 2007); a point no
+    camera sees takes the orientation of its nearest seen point's normal."""
+    centre = (points.max(axis=0) + points.min(axis=0)) / 2
+    radius = float(np.linalg.norm(points - centre, axis=1).max())
+    votes = np.zeros(len(points))
+    seen = np.zeros(len(points), dtype=bool)
+    for direction in _sphere_directions(_VIEWS):
+        camera = centre + _CAMERA_DISTANCE * radius * direction
+        _, visible = cloud.hidden_point_removal(camera, _HPR_RADIUS * radius)
+        visible = np.asarray(visible, dtype=np.int64)
+        votes[visible] += np.sign(np.einsum("ij,ij->i", normals[visible],
+                                            camera - points[visible]))
+        seen[visible] = True
+    if not seen.any():
+        raise BaselineFailure("normals", "no point of the cloud is visible from outside it")
+    oriented = normals * np.where(votes >= 0, 1.0, -1.0)[:, None]
+    if not seen.all():
+        _, nearest = cKDTree(points[seen]).query(points[~seen])
+        agree = np.einsum("ij,ij->i", oriented[~seen], oriented[seen][nearest])
+        oriented[~seen] *= np.where(agree >= 0, 1.0, -1.0)[:, None]
+    return oriented
+
+
+def _sphere_directions(count: int) -> np.ndarray:
+    """`count` unit vectors spread evenly over the sphere (a Fibonacci lattice)."""
+    i = np.arange(count) + 0.5
+    polar = np.arccos(1 - 2 * i / count)
+    azimuth = np.pi * (1 + 5 ** 0.5) * i
+    return np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
+                     np.cos(polar)], axis=1)
 
 
 def _open3d_cloud(points: np.ndarray, normals: np.ndarray) -> o3d.geometry.PointCloud:
