@@ -31,7 +31,7 @@ _CAMERA_DISTANCE = 3.0
 _HPR_RADIUS = 300.0
 # How `oriented_normals` orients a volume-filling cloud and a surface sample, part of the
 # reconstruction baselines' cache key: change a rule's name when its computation changes.
-ORIENTATION = {True: "away from the neighbours' centroid", False: "toward 32 views"}
+ORIENTATION = {True: "away from the neighbours' centroid", False: f"toward {_VIEWS} views"}
 
 
 def reconstruct_surface(points: np.ndarray, method: str, *,
