@@ -11,7 +11,12 @@ from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
 from pipelines.errors import CommandError
 from pipelines.evaluation.cache import WeightCache
-from pipelines.evaluation.calibration import DEFAULT_FLOORS, DEFAULT_THRESHOLDS, calibrate
+from pipelines.evaluation.calibration import (
+    DEFAULT_FLOORS,
+    DEFAULT_ROTATIONS,
+    DEFAULT_THRESHOLDS,
+    calibrate,
+)
 from pipelines.evaluation.figures import write_figures
 from pipelines.evaluation.methods import (
     BASELINES,
@@ -157,24 +162,26 @@ def _calibrate(args: argparse.Namespace) -> int:
                         solver=settings)
     checkpoint = require_file(args.checkpoint, "checkpoint")
     chosen, rows = calibrate(args.shards, checkpoint, config, args.rule, tuple(args.thresholds),
-                             args.device, progress=not args.quiet, floors=tuple(args.floors))
+                             args.device, progress=not args.quiet, floors=tuple(args.floors),
+                             rotations=tuple(args.rotations))
     store_inference_settings(checkpoint, chosen, rows)
     for row in rows:
-        print(f"threshold {row['threshold']:g}, forest floor {row['forest_floor']:g}: "
-              f"Weight L1 {row['weight_l1']:.4g} on {row['shapes']} shapes, "
-              f"{row['failures']} failures")
+        print(f"rotations {row['rotations']}, threshold {row['threshold']:g}, forest floor "
+              f"{row['forest_floor']:g}: Weight L1 {row['weight_l1']:.4g} on {row['shapes']} "
+              f"shapes, {row['failures']} failures")
     print(f"stored in {checkpoint}: rule {chosen.rule}, edge threshold "
-          f"{chosen.edge_threshold:g}, forest floor {chosen.forest_floor:g}")
+          f"{chosen.edge_threshold:g}, forest floor {chosen.forest_floor:g}, rotations "
+          f"{chosen.rotations}")
     return 0
 
 
 def add_calibrate(commands: argparse._SubParsersAction) -> None:
     parser = commands.add_parser(
         "calibrate",
-        description="Evaluate the learned method with each edge-weight threshold (and forest "
-        "floor) on the validation split (the benchmark's protocol, Weight L1 against the "
-        "ground-truth weights), and store the best in the checkpoint: evaluate and deform then "
-        "use it.")
+        description="Evaluate the learned method with each edge-weight threshold (forest "
+        "floor and rotation count) on the validation split (the benchmark's protocol, Weight "
+        "L1 against the ground-truth weights), and store the best in the checkpoint: evaluate "
+        "and deform then use it.")
     parser.add_argument("--shards", type=Path, nargs="+", required=True,
                         help="DATA/supervision folder(s): the validation rows of all of them "
                         "(a network trained on a mix is calibrated on the mix)")
@@ -189,6 +196,9 @@ def add_calibrate(commands: argparse._SubParsersAction) -> None:
                         "forest by edge weight, pairs with a smaller weight take L = floor * "
                         "phi, so that no point loses all its pairs (0: L as predicted; "
                         "default: 0 and 1)")
+    parser.add_argument("--rotations", type=int, nargs="+", default=list(DEFAULT_ROTATIONS),
+                        help="rotation counts to try: the prediction is the mean over this "
+                        "many evenly spaced turns of the points about the up axis (default 1)")
     parser.add_argument("--rule", default="union", choices=RULES,
                         help="assembly rule (union: keep a pair either point lists; mutual: "
                         "only pairs both list, as the public code)")

@@ -161,7 +161,7 @@ class MixedEnergy:
 
     def __call__(self, shape: EvalShape) -> sparse.csr_array:
         labels = read_labels(shape.ref)
-        predicted = predict_pairs(self.model, shape.points)
+        predicted = predict_pairs(self.model, shape.points, rotations=self.inference.rotations)
         if self.learned_L:
             L = assemble_prediction(len(shape.points), predicted, self.inference)
             inv_mass = labels.inv_mass

@@ -55,8 +55,11 @@ class InferenceSettings:
     rule: str = "union"
     edge_threshold: float = 0.0
     forest_floor: float = 0.0
+    rotations: int = 1
 
     def __post_init__(self) -> None:
+        if self.rotations < 1:
+            raise ValueError("the prediction needs at least 1 rotation")
         if self.rule not in RULES:
             raise ValueError(f"rule must be one of {RULES}, got {self.rule!r}")
         if not 0.0 <= self.edge_threshold < 1.0:
@@ -82,8 +85,8 @@ def store_inference_settings(checkpoint: Path, settings: InferenceSettings,
 
 
 @torch.no_grad()
-def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None
-                  ) -> PairPrediction:
+def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None,
+                  rotations: int = 1) -> PairPrediction:
     """Predict L and the edge weight at each point's k nearest neighbours, and every inverse
     mass.
 
@@ -96,24 +99,42 @@ def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None
         the bounding-box centre).
     k
         Pairs per point; the model's `k_pairs` (its training KNN size) when None.
+    rotations
+        The mean of the predictions for the points turned by this many evenly spaced angles
+        about the up (z) axis. The true operator does not change under a rotation and the
+        network was trained on rotated shapes (`Augmentation.rotate_up`), so each turn is an
+        equally good guess, and their mean has less of the network's error.
 
     L at (i, knn[i, s]) is exactly equal for (i, j) and (j, i) when both are listed.
     """
     points = np.asarray(points, dtype=np.float32)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must be [n, 3], got shape {points.shape}")
+    if rotations < 1:
+        raise ValueError(f"rotations must be at least 1, got {rotations}")
     knn = knn_pairs(points, model.config.k_pairs if k is None else k)
     device = next(model.parameters()).device
     model.eval()
-    xyz = torch.from_numpy(points).to(device)
     offsets = torch.tensor([0, len(points)], device=device)
     rows = torch.arange(len(points), device=device)
-    out = model(xyz, offsets, rows, torch.from_numpy(knn).to(device))
+    pairs = torch.from_numpy(knn).to(device)
+    outputs = [model(torch.from_numpy(_turned(points, r / rotations)).to(device), offsets, rows,
+                     pairs) for r in range(rotations)]
 
-    def numpy(tensor: torch.Tensor | None) -> np.ndarray | None:
-        return None if tensor is None else tensor.cpu().numpy().astype(np.float32)
+    def mean(field: str) -> np.ndarray | None:
+        values = [getattr(out, field) for out in outputs]
+        if values[0] is None:
+            return None
+        return torch.stack(values).mean(dim=0).cpu().numpy().astype(np.float32)
 
-    return PairPrediction(knn, numpy(out.L), numpy(out.W), numpy(out.inv_mass), numpy(out.phi))
+    return PairPrediction(knn, mean("L"), mean("W"), mean("inv_mass"), mean("phi"))
+
+
+def _turned(points: np.ndarray, turn: float) -> np.ndarray:
+    """`points` rotated by `turn` of a full turn about the z axis."""
+    c, s = np.cos(2 * np.pi * turn), np.sin(2 * np.pi * turn)
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+    return points @ rotation.T
 
 
 def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceSettings
@@ -129,7 +150,8 @@ def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceS
 def learned_energy(model: LaplacianNet, points: np.ndarray, settings: InferenceSettings,
                    eps: float) -> sp.csr_matrix:
     """A = L M^-1 L + eps I from the network's prediction for normalized points."""
-    return prediction_energy(predict_pairs(model, points), settings, eps)
+    return prediction_energy(predict_pairs(model, points, rotations=settings.rotations),
+                             settings, eps)
 
 
 def prediction_energy(prediction: PairPrediction, settings: InferenceSettings,

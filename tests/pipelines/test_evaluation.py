@@ -450,10 +450,16 @@ def test_popout_calibrate_stores_the_threshold_chosen_on_validation(
             renamed = pa.array([f"{v}-copy" for v in rows[name].to_pylist()])
             rows = rows.set_column(column, rows.schema.field(column), renamed)
         pq.write_table(rows, copy / shard.name)
+    # It also chooses how many turns about the up axis the prediction is averaged over.
     assert popout(["calibrate", "--shards", str(supervision_dir), str(copy), "--checkpoint",
-                   str(calibrated), "--handles", "8", "--thresholds", "0", "--quiet"]) == 0
+                   str(calibrated), "--handles", "8", "--thresholds", "0", "--floors", "1",
+                   "--rotations", "1", "3", "--quiet"]) == 0
     mixed = json.loads(load_checkpoint(calibrated)["calibration"])
     assert mixed[0]["shapes"] == 2 * table[0]["shapes"]
+    assert [row["rotations"] for row in mixed] == [1, 3]
+    assert mixed[0]["weight_l1"] != mixed[1]["weight_l1"]
+    best = min(mixed, key=lambda row: (row["weight_l1"], row["rotations"]))
+    assert inference_settings(calibrated).rotations == best["rotations"]
 
 
 def test_popout_evaluate_bad_arguments(supervision_dir: Path, tmp_path: Path,

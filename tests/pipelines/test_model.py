@@ -85,6 +85,30 @@ def test_phi_is_l_at_a_full_edge(shapes):
     assert prediction.phi.shape == prediction.L.shape and np.ptp(prediction.phi) > 0
 
 
+def test_rotation_averaged_prediction_is_the_mean_of_the_turned_shapes(shapes):
+    points = shapes[0]
+    model = _trained_a_little(TINY, points)
+    one = predict_pairs(model, points)
+    quarter = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
+    turned = [predict_pairs(model, points @ np.linalg.matrix_power(quarter, r).T)
+              for r in range(5)]
+    averaged = predict_pairs(model, points, rotations=4)
+    # Rounding in the turned coordinates can reorder tied neighbours: compare the rows whose
+    # pairs came out the same.
+    same = np.all([np.all(t.knn == one.knn, axis=1) for t in turned], axis=0)
+    assert same.mean() > 0.9
+    for field in ("L", "W", "phi"):
+        mean = np.mean([getattr(t, field)[same] for t in turned[:4]], axis=0)
+        np.testing.assert_allclose(getattr(averaged, field)[same], mean, rtol=1e-4, atol=1e-6)
+    mass = np.mean([t.inv_mass for t in turned[:4]], axis=0)
+    np.testing.assert_allclose(averaged.inv_mass, mass, rtol=1e-4)
+    # The network is not rotation-invariant, so the mean differs from a single prediction,
+    # but it is invariant to the quarter turns it averages over.
+    assert np.abs(averaged.L - one.L)[same].max() > 1e-4
+    again = predict_pairs(model, points @ quarter.T, rotations=4)
+    np.testing.assert_allclose(again.L[same], averaged.L[same], rtol=1e-4, atol=1e-6)
+
+
 @pytest.mark.parametrize("kind", PAIR_FEATURES)
 def test_pair_features_are_symmetric_functions(kind):
     generator = torch.Generator().manual_seed(1)
