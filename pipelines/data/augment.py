@@ -85,9 +85,14 @@ def move(points: np.ndarray, augmentation: Augmentation, rng: np.random.Generato
     """The points rotated about z and scaled as `augmentation` asks."""
     out = np.asarray(points, dtype=np.float64)
     if augmentation.rotate_up:
-        angle = rng.uniform(0.0, 2.0 * np.pi)
-        c, s = np.cos(angle), np.sin(angle)
-        out = out @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]).T
+        out = turn_about_up(out, rng.uniform(0.0, 2.0 * np.pi))
     if augmentation.scale_jitter > 0:
         out = out * rng.uniform(1.0 - augmentation.scale_jitter, 1.0 + augmentation.scale_jitter)
     return out.astype(np.float32)
+
+
+def turn_about_up(points: np.ndarray, angle: float) -> np.ndarray:
+    """`points` [n, 3] rotated by `angle` radians about the z (up) axis, in their own dtype."""
+    c, s = np.cos(angle), np.sin(angle)
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=points.dtype)
+    return points @ rotation.T

@@ -16,6 +16,7 @@ import scipy.sparse as sp
 import torch
 
 from datagen.geometry import knn_pairs
+from pipelines.data.augment import turn_about_up
 from pipelines.inference.assemble import RULES, assemble_laplacian, energy_matrix
 from pipelines.laplacian.checkpoints import load_checkpoint, save_checkpoint
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
@@ -118,8 +119,8 @@ def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None,
     offsets = torch.tensor([0, len(points)], device=device)
     rows = torch.arange(len(points), device=device)
     pairs = torch.from_numpy(knn).to(device)
-    outputs = [model(torch.from_numpy(_turned(points, r / rotations)).to(device), offsets, rows,
-                     pairs) for r in range(rotations)]
+    outputs = [model(torch.from_numpy(turn_about_up(points, 2 * np.pi * r / rotations))
+                     .to(device), offsets, rows, pairs) for r in range(rotations)]
 
     def mean(field: str) -> np.ndarray | None:
         values = [getattr(out, field) for out in outputs]
@@ -128,13 +129,6 @@ def predict_pairs(model: LaplacianNet, points: np.ndarray, k: int | None = None,
         return torch.stack(values).mean(dim=0).cpu().numpy().astype(np.float32)
 
     return PairPrediction(knn, mean("L"), mean("W"), mean("inv_mass"), mean("phi"))
-
-
-def _turned(points: np.ndarray, turn: float) -> np.ndarray:
-    """`points` rotated by `turn` of a full turn about the z axis."""
-    c, s = np.cos(2 * np.pi * turn), np.sin(2 * np.pi * turn)
-    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]], dtype=np.float32)
-    return points @ rotation.T
 
 
 def assemble_prediction(n: int, prediction: PairPrediction, settings: InferenceSettings

@@ -12,6 +12,7 @@ import pymeshlab
 from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
+from datagen.render.lights import fibonacci_sphere
 from pipelines.evaluation.baselines import BaselineFailure, as_points
 
 RECONSTRUCTIONS = ("poisson", "ball_pivoting", "apss", "marching_cubes")
@@ -96,7 +97,7 @@ def _visible_orientation(cloud: o3d.geometry.PointCloud, points: np.ndarray,
     radius = float(np.linalg.norm(points - centre, axis=1).max())
     votes = np.zeros(len(points))
     seen = np.zeros(len(points), dtype=bool)
-    for direction in _sphere_directions(_VIEWS):
+    for direction in fibonacci_sphere(_VIEWS):
         camera = centre + _CAMERA_DISTANCE * radius * direction
         _, visible = cloud.hidden_point_removal(camera, _HPR_RADIUS * radius)
         visible = np.asarray(visible, dtype=np.int64)
@@ -111,15 +112,6 @@ def _visible_orientation(cloud: o3d.geometry.PointCloud, points: np.ndarray,
         agree = np.einsum("ij,ij->i", oriented[~seen], oriented[seen][nearest])
         oriented[~seen] *= np.where(agree >= 0, 1.0, -1.0)[:, None]
     return oriented
-
-
-def _sphere_directions(count: int) -> np.ndarray:
-    """`count` unit vectors spread evenly over the sphere (a Fibonacci lattice)."""
-    i = np.arange(count) + 0.5
-    polar = np.arccos(1 - 2 * i / count)
-    azimuth = np.pi * (1 + 5 ** 0.5) * i
-    return np.stack([np.cos(azimuth) * np.sin(polar), np.sin(azimuth) * np.sin(polar),
-                     np.cos(polar)], axis=1)
 
 
 def _open3d_cloud(points: np.ndarray, normals: np.ndarray) -> o3d.geometry.PointCloud:
