@@ -1,8 +1,9 @@
 """The producer's one public API: what `pipelines` may use of `datagen`.
 
 Mesh loading and checks, the normalized frame, fTetWild in an isolated child process with a
-timeout and a content-hash cache, libigl's volume operators and their checks, and KNN pairs with
-their labels. Everything else in `datagen` (jobs, stages, renderers) is internal to the producer.
+timeout and a content-hash cache, libigl's volume operators and their checks, KNN pairs with
+their labels, and uniform directions on the sphere. Everything else in `datagen` (jobs, stages,
+renderers) is internal to the producer.
 """
 
 from datagen.geometry.cpus import usable_cpus
@@ -24,6 +25,7 @@ from datagen.geometry.operators import (
     volume_operators,
 )
 from datagen.geometry.pairs import PairLabels, knn_pairs, knn_values, pair_labels
+from datagen.geometry.sphere import fibonacci_sphere
 from datagen.geometry.tetwild import PRESETS, TetMesh, TetParams, signed_volumes, tetrahedralize
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "check_operators",
     "check_pieces",
     "check_surface",
+    "fibonacci_sphere",
     "is_watertight",
     "knn_pairs",
     "knn_values",

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datagen.geometry.cameras import Camera, project
+from datagen.geometry.sphere import fibonacci_sphere
 from datagen.render.camera_sampling import UP_AXES, orbit_direction
 
 LIGHT_KINDS = ("directional", "point", "area")
@@ -152,15 +153,6 @@ def sh_basis(directions: np.ndarray) -> np.ndarray:
     return SH_CONSTANTS * np.stack(
         [np.ones_like(x), y, z, x, x * y, y * z, 3.0 * z * z - 1.0, x * z, x * x - y * y], axis=1
     )
-
-
-def fibonacci_sphere(n: int) -> np.ndarray:
-    """n nearly uniform unit directions (a deterministic spiral)."""
-    i = np.arange(n) + 0.5
-    z = 1.0 - 2.0 * i / n
-    phi = np.pi * (1.0 + 5.0**0.5) * i
-    r = np.sqrt(1.0 - z * z)
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
 
 
 def _tint(rng: np.random.Generator, saturation: float) -> np.ndarray:

@@ -8,6 +8,7 @@ import pytest
 import trimesh
 
 from datagen.geometry.cameras import Camera, look_at, perspective_K, project
+from datagen.geometry.sphere import fibonacci_sphere
 from datagen.render.backends.base import RenderMesh, RenderSettings, make_backend
 from datagen.render.camera_sampling import CameraRanges, sample_cameras
 from datagen.render.lights import (
@@ -15,7 +16,6 @@ from datagen.render.lights import (
     Environment,
     Light,
     LightRanges,
-    fibonacci_sphere,
     irradiance,
     sample_environment,
     sample_lights,

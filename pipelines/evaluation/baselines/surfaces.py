@@ -12,7 +12,7 @@ import pymeshlab
 from scipy.spatial import cKDTree
 from skimage.measure import marching_cubes
 
-from datagen.render.lights import fibonacci_sphere
+from datagen.geometry import fibonacci_sphere
 from pipelines.evaluation.baselines import BaselineFailure, as_points
 
 RECONSTRUCTIONS = ("poisson", "ball_pivoting", "apss", "marching_cubes")
