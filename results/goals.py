@@ -1,0 +1,68 @@
+"""Print issue 21's goals table from the committed benchmark tables.
+
+For each test set, the learned method's Weight L1 (x100) against the best baseline's (the lowest
+of the other main-table rows) at each handle count, their ratio, and whether it meets the goal.
+Run from the repository root: `python results/goals.py`.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent
+LEARNED = "learned"
+# test set -> (its folder under results/, its goal ratios at 16 and 32 handles)
+GOALS = {
+    "anny test subjects": ("benchmark", {16: 0.75, 32: 0.8}),
+    "held-out instances of seen families": ("benchmark/families-seen", {16: 0.8, 32: 0.8}),
+    "held-out families": ("benchmark/families-unseen", {16: 0.9, 32: 1.0}),
+}
+
+
+def read_table(path: Path) -> dict[str, dict[str, float]]:
+    """method -> column -> value of a `popout evaluate` table.csv."""
+    with path.open(newline="") as handle:
+        return {row.pop("method"): {k: float(v) for k, v in row.items()}
+                for row in csv.DictReader(handle)}
+
+
+def best_baseline(table: dict[str, dict[str, float]], count: int) -> tuple[str, float]:
+    """The baseline with the lowest Weight L1 at `count` handles, and that Weight L1."""
+    scores = {m: row[f"weight_l1_{count}"] for m, row in table.items()
+              if m != LEARNED and not math.isnan(row[f"weight_l1_{count}"])}
+    if not scores:
+        raise ValueError(f"no baseline scored a shape at {count} handles")
+    name = min(scores, key=scores.get)
+    return name, scores[name]
+
+
+def goals_rows(results: Path = RESULTS) -> list[dict]:
+    """One row per (test set, handle count): learned, best baseline, ratio, goal, met."""
+    rows = []
+    for test_set, (folder, goals) in GOALS.items():
+        table = read_table(results / folder / "table.csv")
+        for count, goal in goals.items():
+            learned = table[LEARNED][f"weight_l1_{count}"]
+            baseline, score = best_baseline(table, count)
+            rows.append({"test_set": test_set, "table": f"results/{folder}/table.csv",
+                         "handles": count, "learned": learned, "baseline": baseline,
+                         "baseline_l1": score, "ratio": learned / score, "goal": goal,
+                         "met": learned / score <= goal})
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    """The rows as a Markdown table."""
+    lines = ["| test set | handles | learned | best baseline | ratio | goal | met |",
+             "|---|---|---|---|---|---|---|"]
+    lines += [f"| {r['test_set']} (`{r['table']}`) | {r['handles']} | {r['learned']:.3f} | "
+              f"{r['baseline']} {r['baseline_l1']:.3f} | {r['ratio']:.2f}x | "
+              f"<= {r['goal']:g}x | {'yes' if r['met'] else '**no**'} |" for r in rows]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown(goals_rows(Path(sys.argv[1]) if len(sys.argv) > 1 else RESULTS)))
