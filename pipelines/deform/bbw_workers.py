@@ -13,6 +13,7 @@ import multiprocessing
 import sys
 import types
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 import scipy.sparse as sp
@@ -22,6 +23,11 @@ from pipelines.deform.bbw_support import HandleProblem, handle_problem, solve_ha
 from pipelines.deform.interior_point import Solved
 
 _worker_problem: HandleProblem | None = None
+UNGUARDED_MAIN = (
+    "a BBW worker process died before it finished: out of memory, killed, or most often started "
+    "from a script whose call is not under `if __name__ == \"__main__\":` (each worker runs the "
+    "caller's main script again). Guard the call, or solve with one worker (workers=1, "
+    "--bbw-workers 1)")
 
 
 def solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_iter: int,
@@ -36,10 +42,13 @@ def solve_handles(A_ff: sp.csr_matrix, coupling: np.ndarray, tol: float, max_ite
     problem = handle_problem(A_ff, coupling, tol, max_iter, settings)
     columns = range(coupling.shape[1])
     if workers > 1:
-        with ProcessPoolExecutor(workers, mp_context=worker_context(),
-                                 initializer=_set_worker_problem,
-                                 initargs=(A_ff, coupling, tol, max_iter, settings)) as pool:
-            solved = list(pool.map(_solve_worker_handle, columns))
+        try:
+            with ProcessPoolExecutor(workers, mp_context=worker_context(),
+                                     initializer=_set_worker_problem,
+                                     initargs=(A_ff, coupling, tol, max_iter, settings)) as pool:
+                solved = list(pool.map(_solve_worker_handle, columns))
+        except BrokenProcessPool as exc:
+            raise BrokenProcessPool(UNGUARDED_MAIN) from exc
     else:
         solved = [solve_handle(problem, col) for col in columns]
     weights, steps, change, converged = zip(*solved, strict=True)

@@ -4,6 +4,8 @@ mesh: libigl's igl.bbw (active set) and Clarabel (interior point, tight toleranc
 from __future__ import annotations
 
 import json
+import os
+import subprocess
 import sys
 import types
 from pathlib import Path
@@ -292,3 +294,20 @@ def test_rings_grow_along_the_sparsity_graph() -> None:
 def test_settings_that_break_the_iteration_are_rejected(knob: dict) -> None:
     with pytest.raises(ValueError, match=next(iter(knob))):
         BBWSettings(**knob)
+
+
+def test_an_unguarded_calling_script_gets_an_error_that_says_so(tmp_path: Path) -> None:
+    # Workers run the caller's main script again; without a __main__ guard they die at start.
+    script = tmp_path / "unguarded.py"
+    script.write_text(
+        "import numpy as np\nimport scipy.sparse as sp\n"
+        "from pipelines.deform.bbw import solve_bbw\n"
+        "n = 50\n"
+        "L = sp.diags([np.ones(n - 1), -2 * np.ones(n), np.ones(n - 1)], [-1, 0, 1]).tocsr()\n"
+        "A = (L.T @ L + 1e-6 * sp.eye(n)).tocsr()\n"
+        "solve_bbw(A, np.array([0, 25, 49]), workers=2)\n")
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    run = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                         timeout=120, env=env)
+    assert run.returncode != 0
+    assert "if __name__ == " in run.stderr and "--bbw-workers 1" in run.stderr
