@@ -65,4 +65,9 @@ def markdown(rows: list[dict]) -> str:
 
 
 if __name__ == "__main__":
-    print(markdown(goals_rows(Path(sys.argv[1]) if len(sys.argv) > 1 else RESULTS)))
+    folder = Path(sys.argv[1]) if len(sys.argv) > 1 else RESULTS
+    try:
+        print(markdown(goals_rows(folder)))
+    except FileNotFoundError as exc:
+        sys.exit(f"goals.py: no {exc.filename}; give the results folder that holds "
+                 f"benchmark/, benchmark/families-seen/ and benchmark/families-unseen/")
