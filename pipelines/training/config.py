@@ -55,6 +55,10 @@ class TrainConfig:
         always sees the stored clouds as they are.
     grad_clip
         Maximum gradient norm (0: no clipping).
+    ema_decay
+        Per-step decay of an exponential moving average of the weights, written as `ema.pt`
+        beside `last.pt` (0: none); averaging smooths the epoch-to-epoch swings of the
+        weights that a small batch on few shapes leaves.
     seed
         Seeds initialization, dropout and the data order.
     init
@@ -95,6 +99,9 @@ class TrainConfig:
     scale_jitter: float = field(default=0.0, metadata=option(
         "augment: scale each shape by a random factor in [1 - s, 1 + s]"))
     grad_clip: float = field(default=0.0, metadata=option("max gradient norm (0: off)"))
+    ema_decay: float = field(default=0.0, metadata=option(
+        "also keep a moving average of the weights with this decay per step, written as "
+        "ema.pt beside last.pt (e.g. 0.99; 0: off)"))
     seed: int = field(default=0, metadata=option("seed of initialization, dropout, data order"))
     init: str = field(default="", metadata=option(
         "start from this Laplacian checkpoint's weights (fine-tuning; same model config)"))
@@ -106,6 +113,8 @@ class TrainConfig:
             raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         if self.epochs < 1 or self.batch_size < 1:
             raise ValueError("epochs and batch_size must be at least 1")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), got {self.ema_decay}")
 
     def to_json(self) -> str:
         """The config as a JSON string (what checkpoints store)."""

@@ -2,6 +2,7 @@
 
 A run directory holds `last.pt` (written every `checkpoint_every` steps, at each epoch's end and
 when the run is stopped by SIGINT/SIGTERM or `max_steps`), `best.pt` (lowest validation loss),
+with `--ema-decay` `ema.pt` (the moving average of the weights, written with every `last.pt`),
 `metrics.csv` and, when TensorBoard is installed, its event files. Checkpoints hold only
 tensors, numbers and strings (configs as JSON, RNG states as byte tensors), so they load with
 `torch.load(weights_only=True)`. Resuming restores parameters, optimizer, schedule, RNG states
@@ -21,6 +22,7 @@ from typing import Any
 
 import torch
 from torch import nn
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 from torch.utils.data import DataLoader
 
 from pipelines.data.augment import Augmentation
@@ -44,7 +46,8 @@ from pipelines.training.config import TrainConfig, build_optimizer, build_schedu
 
 def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Optimizer,
                      schedule: torch.optim.lr_scheduler.LRScheduler, progress: Progress,
-                     train_config: TrainConfig, rng_states: list[dict[str, Any]]) -> None:
+                     train_config: TrainConfig, rng_states: list[dict[str, Any]],
+                     ema: AveragedModel | None) -> None:
     """Write the run's whole state (see `pipelines.laplacian.checkpoints`)."""
     save_checkpoint(path, {
         "model_config": model.config.to_json(),
@@ -54,7 +57,29 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
         "schedule": schedule.state_dict(),
         "progress": asdict(progress),
         "rng": rng_states,
+        **({} if ema is None else {"ema": ema.state_dict()}),
     })
+
+
+def _save_average(path: Path, ema: AveragedModel, progress: Progress,
+                  train_config: TrainConfig) -> None:
+    """Write the averaged weights as a weights-only checkpoint that inference reads like
+    any other (it holds no optimizer, so a run is never resumed from it)."""
+    average: LaplacianNet = ema.module
+    save_checkpoint(path, {
+        "model_config": average.config.to_json(),
+        "train_config": train_config.to_json(),
+        "model": average.state_dict(),
+        "progress": asdict(progress),
+    })
+
+
+def _moving_average(model: LaplacianNet, decay: float) -> AveragedModel | None:
+    """An exponential moving average of `model`'s weights and BatchNorm statistics, or None
+    when `decay` is 0."""
+    if decay == 0:
+        return None
+    return AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(decay), use_buffers=True)
 
 
 def _edge_accuracy(W_pred: torch.Tensor | None, W: torch.Tensor) -> torch.Tensor | None:
@@ -171,6 +196,9 @@ def train(
     elif config.init:
         model.load_state_dict(initial_weights(Path(config.init), model_config, load_checkpoint,
                                               "model"))
+    ema = _moving_average(model, config.ema_decay)
+    if ema is not None and checkpoint is not None:
+        ema.load_state_dict(checkpoint["ema"])
     network = distributed.wrap(model, world, device)
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
@@ -185,7 +213,16 @@ def train(
     def save(path: Path) -> None:
         states = distributed.gather(rng_state(), world)
         if rank == 0:
-            _save_checkpoint(path, model, optimizer, schedule, progress, config, states)
+            _save_checkpoint(path, model, optimizer, schedule, progress, config, states, ema)
+            if ema is not None and path == last:
+                _save_average(out / "ema.pt", ema, progress, config)
+
+    def step(batch: Batch) -> dict[str, float]:
+        terms = _train_step(network, optimizer, schedule, batch.to(device), weights,
+                            config.grad_clip)
+        if ema is not None:
+            ema.update_parameters(model)
+        return terms
 
     def batches(epoch: int, skip: int) -> DataLoader:
         train_stream.set_epoch(epoch, skip)
@@ -196,9 +233,7 @@ def train(
         return evaluate(model, _loader(val_stream, options, config.seed), weights, device,
                         world)
 
-    run = Run(config.epochs, steps_per_epoch, batches,
-              lambda batch: _train_step(network, optimizer, schedule, batch.to(device), weights,
-                                        config.grad_clip),
+    run = Run(config.epochs, steps_per_epoch, batches, step,
               validate if val_stream is not None else None, save, write,
               stop=lambda flag: distributed.any_rank(flag, world))
     summary = fit(run, progress, out, options, show_progress=rank == 0)

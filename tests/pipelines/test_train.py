@@ -142,6 +142,29 @@ def test_checkpoints_load_weights_only_and_predict(supervision_dir, tmp_path):
     assert np.isfinite(L).all() and (inv_mass > 0).all()
 
 
+def test_moving_average_resumes_exactly_and_loads_for_inference(supervision_dir, tmp_path):
+    averaged = dataclasses.replace(SHORT, ema_decay=0.9)
+    whole, pieces = tmp_path / "whole", tmp_path / "pieces"
+    train(supervision_dir, whole, TINY, averaged, QUIET)
+    train(supervision_dir, pieces, TINY, averaged, dataclasses.replace(QUIET, max_steps=1))
+    train(supervision_dir, pieces, TINY, averaged, dataclasses.replace(QUIET, resume=True))
+    a, b = load_checkpoint(whole / "ema.pt")["model"], load_checkpoint(pieces / "ema.pt")["model"]
+    assert all(torch.equal(a[name], b[name]) for name in a)
+    last = load_checkpoint(whole / "last.pt")["model"]
+    assert a.keys() == last.keys() and weight_distance(a, last) > 0
+    model, config = load_model(whole / "ema.pt", "cpu")
+    assert config == TINY
+    points = np.random.default_rng(0).random((200, 3)).astype(np.float32) - 0.5
+    assert np.isfinite(predict_pairs(model, points)[1]).all()
+
+
+def test_moving_average_without_memory_is_the_last_weights(supervision_dir, tmp_path):
+    train(supervision_dir, tmp_path, TINY, dataclasses.replace(SHORT, ema_decay=1e-12), QUIET)
+    average = load_checkpoint(tmp_path / "ema.pt")["model"]
+    last = load_checkpoint(tmp_path / "last.pt")["model"]
+    assert all(torch.allclose(average[n].float(), last[n].float(), atol=1e-6) for n in last)
+
+
 def test_checkpoint_of_another_model_config_is_a_clear_error(supervision_dir, tmp_path):
     run = tmp_path / "run"
     train(supervision_dir, run, TINY, SHORT, dataclasses.replace(QUIET, max_steps=1))
