@@ -57,8 +57,8 @@ class TrainConfig:
         Maximum gradient norm (0: no clipping).
     ema_decay
         Per-step decay of an exponential moving average of the weights, written as `ema.pt`
-        beside `last.pt` (0: none); averaging smooths the epoch-to-epoch swings of the
-        weights that a small batch on few shapes leaves.
+        beside `last.pt` (0: none). On the issue-21 fine-tune it was no better than the end
+        of a schedule that decays to zero (results/families/README.md, "Session 10").
     seed
         Seeds initialization, dropout and the data order.
     init

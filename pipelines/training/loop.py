@@ -44,33 +44,28 @@ from pipelines.training import distributed
 from pipelines.training.config import TrainConfig, build_optimizer, build_schedule
 
 
+def _weights(model: LaplacianNet, train_config: TrainConfig,
+             progress: Progress) -> dict[str, Any]:
+    """What every Laplacian checkpoint holds: the configs, the weights and the progress."""
+    return {
+        "model_config": model.config.to_json(),
+        "train_config": train_config.to_json(),
+        "model": model.state_dict(),
+        "progress": asdict(progress),
+    }
+
+
 def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Optimizer,
                      schedule: torch.optim.lr_scheduler.LRScheduler, progress: Progress,
                      train_config: TrainConfig, rng_states: list[dict[str, Any]],
                      ema: AveragedModel | None) -> None:
     """Write the run's whole state (see `pipelines.laplacian.checkpoints`)."""
     save_checkpoint(path, {
-        "model_config": model.config.to_json(),
-        "train_config": train_config.to_json(),
-        "model": model.state_dict(),
+        **_weights(model, train_config, progress),
         "optimizer": optimizer.state_dict(),
         "schedule": schedule.state_dict(),
-        "progress": asdict(progress),
         "rng": rng_states,
         **({} if ema is None else {"ema": ema.state_dict()}),
-    })
-
-
-def _save_average(path: Path, ema: AveragedModel, progress: Progress,
-                  train_config: TrainConfig) -> None:
-    """Write the averaged weights as a weights-only checkpoint that inference reads like
-    any other (it holds no optimizer, so a run is never resumed from it)."""
-    average: LaplacianNet = ema.module
-    save_checkpoint(path, {
-        "model_config": average.config.to_json(),
-        "train_config": train_config.to_json(),
-        "model": average.state_dict(),
-        "progress": asdict(progress),
     })
 
 
@@ -215,7 +210,8 @@ def train(
         if rank == 0:
             _save_checkpoint(path, model, optimizer, schedule, progress, config, states, ema)
             if ema is not None and path == last:
-                _save_average(out / "ema.pt", ema, progress, config)
+                # weights only: inference reads it like any checkpoint; no run resumes from it
+                save_checkpoint(out / "ema.pt", _weights(ema.module, config, progress))
 
     def step(batch: Batch) -> dict[str, float]:
         terms = _train_step(network, optimizer, schedule, batch.to(device), weights,

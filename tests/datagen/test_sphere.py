@@ -15,4 +15,3 @@ def test_directions_are_unit_and_spread_evenly() -> None:
     assert np.linalg.norm(directions.mean(axis=0)) < 0.01
     octants = np.unique((directions > 0) @ np.array([1, 2, 4]), return_counts=True)[1]
     assert len(octants) == 8 and octants.min() > 0.11 * 500 and octants.max() < 0.14 * 500
-
