@@ -1,7 +1,8 @@
 """The training objective (paper Eq. 6): L1 on L over the sampled pairs, lambda_w times L1 on
 the edge weight W, lambda_m times L1 on the inverse mass (on log M^-1 for the log mass head).
 
-The public code used squared errors instead; `kind="mse"` keeps that as an option.
+The public code used squared errors instead; `kind="mse"` keeps that as an option, and
+`row_relative` measures the L term relative to each row's scale.
 """
 
 from __future__ import annotations
@@ -19,13 +20,15 @@ LOSS_KINDS = ("l1", "mse")
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the three terms, the per-element error ("l1" or "mse"), and the weight of the
-    optional operator-action term (`action_error`; 0: off, as in the paper)."""
+    """Weights of the three terms, the per-element error ("l1" or "mse"), the weight of the
+    optional operator-action term (`action_error`; 0: off, as in the paper), and whether the L
+    term is relative to each row's scale (`row_scaled`; False: the paper's absolute error)."""
 
     lambda_w: float = 100.0
     lambda_m: float = 1.0
     kind: str = "l1"
     lambda_action: float = 0.0
+    row_relative: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in LOSS_KINDS:
@@ -36,6 +39,21 @@ def _error(kind: str, prediction: Tensor, target: Tensor) -> Tensor:
     if kind == "l1":
         return functional.l1_loss(prediction, target)
     return functional.mse_loss(prediction, target)
+
+
+def row_scaled(L_pred: Tensor, L: Tensor) -> tuple[Tensor, Tensor]:
+    """Both L's rows divided by the target row's mean |L|, times the batch's mean of those
+    scales: an error on them weighs every point alike, where the absolute error is led by the
+    coarse parts of a shape.
+
+    A cotangent L entry scales with the local edge length, so fine parts (thin limbs, tails)
+    have small entries and little say in an absolute loss. Scales are floored at a tenth of
+    the batch mean, for rows whose pairs are nearly all non-edges.
+    """
+    scale = L.abs().mean(dim=1, keepdim=True)
+    mean = scale.mean().clamp_min(1e-12)
+    factor = mean / scale.clamp_min(0.1 * mean)
+    return L_pred * factor, L * factor
 
 
 def centred_log_error(log_prediction: Tensor, target: Tensor, offsets: Tensor) -> Tensor:
@@ -83,7 +101,8 @@ def laplacian_loss(
         loss_M = centred_log_error(prediction.log_inv_mass, inv_mass, offsets)
     else:
         loss_M = _error(weights.kind, prediction.inv_mass, inv_mass)
-    terms = {"loss_L": _error(weights.kind, prediction.L, L), "loss_M": loss_M}
+    L_pair = row_scaled(prediction.L, L) if weights.row_relative else (prediction.L, L)
+    terms = {"loss_L": _error(weights.kind, *L_pair), "loss_M": loss_M}
     total = terms["loss_L"] + weights.lambda_m * terms["loss_M"]
     if prediction.W is not None:
         terms["loss_W"] = _error(weights.kind, prediction.W, W)

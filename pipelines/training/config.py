@@ -42,7 +42,7 @@ class TrainConfig:
     schedule, poly_power
         Learning-rate decay over all steps: one of SCHEDULES ("poly" is
         lr * (1 - step / steps) ** poly_power).
-    loss, lambda_w, lambda_m, lambda_action
+    loss, lambda_w, lambda_m, lambda_action, row_relative
         See `pipelines.laplacian.losses.LossWeights`.
     pair_sampling
         "knn" (KPS) or "uniform" (the "no KPS" ablation).
@@ -82,6 +82,9 @@ class TrainConfig:
     lambda_m: float = field(default=1.0, metadata=option("weight of the M^-1 term (paper: 1)"))
     lambda_action: float = field(default=0.0, metadata=option(
         "weight of a loss on L's action on smooth probe functions (NeLo-style; 0: off)"))
+    row_relative: bool = field(default=False, metadata=option(
+        "measure the L term relative to each point's row scale, so that fine parts weigh as "
+        "much as coarse ones"))
     pair_sampling: str = field(default="knn", metadata=option(
         "ablation: pairs drawn uniformly instead of KNN pairs", flag="--no-kps",
         const="uniform"))

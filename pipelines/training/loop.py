@@ -195,7 +195,8 @@ def train(
     if ema is not None and checkpoint is not None:
         ema.load_state_dict(checkpoint["ema"])
     network = distributed.wrap(model, world, device)
-    weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action)
+    weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action,
+                          config.row_relative)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
     started = time.perf_counter()
 

@@ -14,6 +14,7 @@ from pipelines.laplacian.losses import (
     action_error,
     centred_log_error,
     laplacian_loss,
+    row_scaled,
 )
 from pipelines.laplacian.network import LaplacianNet, ModelConfig, Prediction
 
@@ -111,3 +112,29 @@ def test_action_term_enters_the_total_only_when_weighted() -> None:
     torch.testing.assert_close(on["loss"], off["loss"] + 2.0 * on["loss_action"])
     with pytest.raises(ValueError, match="points, rows and partners"):
         laplacian_loss(prediction, target, target, torch.ones(6), LossWeights(lambda_action=1.0))
+
+
+def test_row_relative_weighs_fine_and_coarse_rows_alike() -> None:
+    # Two rows, the second ten times finer (its L ten times smaller), each off by 10%: the
+    # absolute error is led by the coarse row, the row-scaled error sees both equally.
+    L = torch.tensor([[1.0, 1.0], [0.1, 0.1]])
+    L_pred = L * 1.1
+    absolute = LossWeights()
+    relative = LossWeights(row_relative=True)
+    prediction = Prediction(L=L_pred, W=None, inv_mass=torch.ones(2))
+    terms = {weights.row_relative: laplacian_loss(prediction, L, L, torch.ones(2), weights)
+             for weights in (absolute, relative)}
+    assert terms[False]["loss_L"].item() == pytest.approx(0.055)
+    scaled_pred, scaled = row_scaled(L_pred, L)
+    row_errors = (scaled_pred - scaled).abs().mean(dim=1)
+    torch.testing.assert_close(row_errors[0], row_errors[1])
+    torch.testing.assert_close(terms[True]["loss_L"], row_errors.mean())
+    # Rows of one scale: the same loss either way; a row of non-edges stays finite.
+    same = torch.tensor([[1.0, -1.0], [0.5, 1.5]])
+    torch.testing.assert_close(
+        laplacian_loss(Prediction(same * 1.1, None, torch.ones(2)), same, same, torch.ones(2),
+                       relative)["loss_L"],
+        laplacian_loss(Prediction(same * 1.1, None, torch.ones(2)), same, same, torch.ones(2),
+                       absolute)["loss_L"])
+    empty = torch.tensor([[1.0, 1.0], [0.0, 0.0]])
+    assert torch.isfinite(row_scaled(empty + 0.01, empty)[0]).all()
