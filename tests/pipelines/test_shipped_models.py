@@ -61,10 +61,10 @@ def test_shipped_laplacian_is_calibrated():
     assert "inference" in state and json.loads(state["calibration"])
 
 
-# Weight L1 (x100, 16 handles) of the shipped network (its calibrated 4 rotations) on the
+# Weight L1 (x100, 16 handles) of the shipped network (its calibrated 8 rotations) on the
 # stored held-out shapes, measured when it was shipped (NMLap: 1.016 and 1.079); the bounds
 # leave 15% for another machine.
-MEASURED = {"subject-0008/pose-00": 0.414, "subject-0012/pose-02": 0.568}
+MEASURED = {"subject-0008/pose-00": 0.412, "subject-0012/pose-02": 0.614}
 
 
 @pytest.mark.parametrize("mesh_id", SHAPES)
