@@ -18,6 +18,7 @@ import torch
 from scipy import sparse
 
 from pipelines.deform.bbw import bbw_weights
+from pipelines.evaluation.baselines.delaunay import surface_delaunay_laplacian
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets
 from pipelines.evaluation.baselines.surfaces import ORIENTATION, RECONSTRUCTIONS
@@ -286,6 +287,8 @@ BASELINES: dict[str, Callable[[SolverSettings], WeightMethod]] = {
     "pcd_laplace": lambda settings: laplacian_method(pcd_laplace, settings),
     "knn_graph": lambda settings: laplacian_method(knn_graph_laplacian, settings),
     **{name: _reconstruction(name) for name in RECONSTRUCTIONS},
+    "ball_pivoting_delaunay": lambda settings: laplacian_method(surface_delaunay_laplacian,
+                                                                settings),
 }
 # The oracle-surface reconstructions (opt-in, reported apart).
 ORACLE_SURFACE_BASELINES: dict[str, Callable[[SolverSettings], WeightMethod]] = {

@@ -6,12 +6,17 @@ from __future__ import annotations
 
 import dataclasses
 
+import igl
 import numpy as np
 import pytest
 import trimesh
 
 from pipelines.deform.bbw import BBWConvergenceError
 from pipelines.deform.handles import farthest_point_handles, handle_regions, handle_vertices
+from pipelines.evaluation.baselines.delaunay import (
+    enclosed_delaunay_tets,
+    surface_delaunay_laplacian,
+)
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets, tet_interpolation
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
@@ -145,3 +150,31 @@ def test_tet_interpolation_reproduces_linear_functions() -> None:
     np.testing.assert_allclose(np.einsum("nc,ncd->nd", bary, V[T[tets]]), query, atol=1e-12)
     outside = tet_interpolation(np.array([[-1.0, -1.0, -1.0]]), V, T)[1]
     assert outside.min() >= 0 and outside.sum() == pytest.approx(1.0)
+
+
+def test_enclosed_delaunay_tets_drop_the_tets_between_two_parts() -> None:
+    # Two capsules side by side with a gap: the Delaunay tets of their surface points fill the
+    # gap too, and the inside test must keep none that joins the two.
+    left = trimesh.creation.capsule(height=1.0, radius=0.3, count=[12, 12])
+    right = left.copy()
+    right.apply_translation([0.8, 0.0, 0.0])
+    both = trimesh.util.concatenate([left, right])
+    points = np.asarray(both.vertices)
+    tets = enclosed_delaunay_tets(points, both.vertices, both.faces)
+    side = points[:, 0] > 0.4
+    assert len(tets) > 0
+    assert not np.any(side[tets].any(axis=1) & ~side[tets].all(axis=1))
+    enclosed = abs(igl.volume(points, tets)).sum()
+    assert enclosed == pytest.approx(left.volume + right.volume, rel=0.1)
+
+
+def test_delaunay_baseline_follows_igl_convention_on_a_volumetric_cloud(
+        volume_points: np.ndarray) -> None:
+    L, mass = surface_delaunay_laplacian(volume_points)
+    assert L.shape == (len(volume_points),) * 2 and mass.shape == (len(volume_points),)
+    assert abs(L - L.T).max() < 1e-9 * abs(L).max()
+    np.testing.assert_allclose(np.asarray(L.sum(axis=1)).ravel(), 0.0, atol=1e-9 * abs(L).max())
+    assert np.all(L.diagonal() < 0) and np.all(mass > 0)
+    weights = BASELINES["ball_pivoting_delaunay"](SolverSettings()).prepare(
+        points_only(volume_points))(poles(volume_points))
+    assert_falls_along_height(volume_points, weights)

@@ -1,0 +1,70 @@
+"""A baseline on the evaluated points' own Delaunay tets: reconstruct a surface from the points,
+keep the Delaunay tets it encloses, and take their cotangent Laplacian and lumped masses.
+
+The reconstruction baselines (`reconstruction.py`) tetrahedralize the reconstructed surface
+anew and carry the weights back to the points by interpolation; here the points are the tet
+vertices, so only the inside test can be wrong. With the exact surface as the test, the
+Delaunay tets of 6 anny validation clouds scored a Weight L1 of 0.116 (16 handles) against
+0.43 for the learned L (results/families/README.md, "Session 11").
+"""
+
+from __future__ import annotations
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import Delaunay, QhullError
+
+from datagen.geometry import knn_pairs
+from pipelines.evaluation.baselines import BaselineFailure, as_points
+from pipelines.evaluation.baselines.surfaces import reconstruct_surface
+
+# Points that no kept tet reaches are joined by a kNN graph this much weaker than L's mean
+# diagonal, so that A has no part without a handle.
+GRAPH_WEIGHT = 1e-3
+GRAPH_K = 8
+# Tets with less than this fraction of the median volume are flat.
+FLAT = 1e-6
+
+
+def enclosed_delaunay_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """The Delaunay tets of `points` [n, 3] whose centroid the surface (V, F) encloses
+    (generalized winding number above 1/2, so small holes in the surface do not matter), as
+    [m, 4] vertex indices; flat tets (cospherical points), whose cotangents are undefined,
+    are left out."""
+    try:
+        tets = Delaunay(points).simplices.astype(np.int64)
+    except QhullError as error:
+        raise BaselineFailure("delaunay", f"no Delaunay tetrahedralization: {error}") from error
+    volumes = np.abs(igl.volume(points, tets))
+    tets = tets[volumes > FLAT * np.median(volumes)]
+    centroids = points[tets].mean(axis=1)
+    inside = igl.winding_number(np.asarray(V, np.float64), np.asarray(F, np.int64), centroids)
+    return tets[inside > 0.5]
+
+
+def tet_laplacian(points: np.ndarray, tets: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Cotangent L (libigl's convention) and lumped mass diagonal of `tets` on all `points`,
+    with a faint kNN graph joining points in no tet (which get the median mass)."""
+    if len(tets) == 0:
+        raise BaselineFailure("delaunay", "the surface encloses no Delaunay tet of the points")
+    L = sp.csr_matrix(igl.cotmatrix(points, tets))
+    mass = igl.massmatrix(points, tets, igl.MASSMATRIX_TYPE_BARYCENTRIC).diagonal()
+    n = len(points)
+    knn = knn_pairs(points.astype(np.float32), min(GRAPH_K, n - 1))
+    W = sp.csr_matrix((np.ones(knn.size), (np.repeat(np.arange(n), knn.shape[1]), knn.ravel())),
+                      shape=(n, n))
+    W = W.maximum(W.T)
+    graph = W - sp.diags(np.asarray(W.sum(axis=1)).ravel())
+    scale = GRAPH_WEIGHT * abs(L.diagonal()).mean() / abs(graph.diagonal()).mean()
+    mass = np.where(mass > 0, mass, np.median(mass[mass > 0]))
+    return (L + scale * graph).tocsr(), np.asarray(mass, dtype=np.float64)
+
+
+def surface_delaunay_laplacian(points: np.ndarray, method: str = "ball_pivoting", *,
+                               fills_volume: bool = True) -> tuple[sp.csr_matrix, np.ndarray]:
+    """(L, mass diagonal) of the points' Delaunay tets inside the surface that `method`
+    (one of `surfaces.RECONSTRUCTIONS`) reconstructs from them."""
+    points = as_points(points)
+    V, F = reconstruct_surface(points, method, fills_volume=fills_volume)
+    return tet_laplacian(points, enclosed_delaunay_tets(points, V, F))
