@@ -19,8 +19,8 @@ from datagen.geometry import knn_pairs
 from pipelines.evaluation.baselines import BaselineFailure, as_points
 from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 
-# Points that no kept tet reaches are joined by a kNN graph this much weaker than L's mean
-# diagonal, so that A has no part without a handle.
+# A kNN graph this much weaker than L's mean diagonal joins the points that no kept tet
+# reaches, so that A has no part without a handle.
 GRAPH_WEIGHT = 1e-3
 GRAPH_K = 8
 # Tets with less than this fraction of the median volume are flat.
@@ -45,7 +45,8 @@ def enclosed_delaunay_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> 
 
 def tet_laplacian(points: np.ndarray, tets: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Cotangent L (libigl's convention) and lumped mass diagonal of `tets` on all `points`,
-    with a faint kNN graph joining points in no tet (which get the median mass)."""
+    plus a faint kNN graph over all points so that points in no tet stay joined (they get the
+    median mass)."""
     if len(tets) == 0:
         raise BaselineFailure("delaunay", "the surface encloses no Delaunay tet of the points")
     L = sp.csr_matrix(igl.cotmatrix(points, tets))
