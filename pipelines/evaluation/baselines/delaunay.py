@@ -17,6 +17,7 @@ from scipy.spatial import Delaunay, QhullError
 
 from datagen.geometry import knn_pairs
 from pipelines.evaluation.baselines import BaselineFailure, as_points
+from pipelines.evaluation.baselines.pointcloud import graph_laplacian
 from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 
 # A kNN graph this much weaker than L's mean diagonal joins the points that no kept tet
@@ -55,8 +56,7 @@ def tet_laplacian(points: np.ndarray, tets: np.ndarray) -> tuple[sp.csr_matrix, 
     knn = knn_pairs(points.astype(np.float32), min(GRAPH_K, n - 1))
     W = sp.csr_matrix((np.ones(knn.size), (np.repeat(np.arange(n), knn.shape[1]), knn.ravel())),
                       shape=(n, n))
-    W = W.maximum(W.T)
-    graph = W - sp.diags(np.asarray(W.sum(axis=1)).ravel())
+    graph = graph_laplacian(W.maximum(W.T))
     scale = GRAPH_WEIGHT * abs(L.diagonal()).mean() / abs(graph.diagonal()).mean()
     mass = np.where(mass > 0, mass, np.median(mass[mass > 0]))
     return (L + scale * graph).tocsr(), np.asarray(mass, dtype=np.float64)

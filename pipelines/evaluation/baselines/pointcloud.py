@@ -61,7 +61,7 @@ def pcd_laplace(points: np.ndarray, k: int = 10,
         raise BaselineFailure("pcd_laplace", "a point got zero area in its local triangulation")
     W = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(len(points),) * 2).tocsr()
-    return _graph_laplacian((W + W.T) / 2), mass
+    return graph_laplacian((W + W.T) / 2), mass
 
 
 def knn_graph_laplacian(points: np.ndarray, k: int = 10) -> tuple[sp.csr_matrix, np.ndarray]:
@@ -80,10 +80,10 @@ def knn_graph_laplacian(points: np.ndarray, k: int = 10) -> tuple[sp.csr_matrix,
     rows = np.repeat(np.arange(len(points)), k)
     W = sp.coo_matrix((weights.ravel(), (rows, neighbours[:, 1:].ravel())),
                       shape=(len(points),) * 2).tocsr()
-    return _graph_laplacian(W.maximum(W.T)), np.ones(len(points))
+    return graph_laplacian(W.maximum(W.T)), np.ones(len(points))
 
 
-def _graph_laplacian(W: sp.csr_matrix) -> sp.csr_matrix:
+def graph_laplacian(W: sp.csr_matrix) -> sp.csr_matrix:
     """L = W - diag(W 1): libigl's sign convention, zero row sums."""
     return (W - sp.diags(np.asarray(W.sum(axis=1)).ravel())).tocsr()
 
