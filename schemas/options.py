@@ -27,10 +27,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import types
 import typing
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any, NamedTuple
 
 OPTION_KEY = "option"
@@ -230,3 +231,20 @@ def _help(flag: OptionFlag, override: bool) -> str:
         default = flag.default
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else str(default)
     return f"{flag.spec.help} (default: {shown.replace('%', '%%')})"
+
+
+class JsonConfig:
+    """A config dataclass's JSON round trip (checkpoints store configs as JSON)."""
+
+    def to_json(self) -> str:
+        """The config as a JSON string."""
+        return json.dumps(asdict(self), sort_keys=True)  # type: ignore[call-overload]
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> Any:
+        """Rebuild from field values (lists back to tuples); unknown fields are an error."""
+        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
+        unknown = set(values) - known
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})

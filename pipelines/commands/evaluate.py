@@ -7,6 +7,7 @@ import argparse
 import time
 from pathlib import Path
 
+from pipelines.carving.method import carving_method
 from pipelines.command_flags import add_run_options, solver_settings
 from pipelines.commands.inputs import require_file
 from pipelines.errors import CommandError
@@ -41,6 +42,7 @@ from schemas.conventions import SPLITS
 from schemas.engines import add_engine_options, engine_from_args
 
 LEARNED = "learned"
+CARVING = "learned_carving"
 GROUND_TRUTH = "ground_truth"
 
 
@@ -48,19 +50,25 @@ def _methods(args: argparse.Namespace, settings: SolverSettings) -> dict[str, We
     """The methods to compare: by default the learned one (with a checkpoint) and every
     baseline; then the opt-in oracle-surface reconstructions and attribution rows."""
     names, checkpoint = args.methods, args.checkpoint
-    known = [LEARNED, GROUND_TRUTH, *BASELINES]
+    known = [LEARNED, CARVING, GROUND_TRUTH, *BASELINES]
     if names is None:
-        names = ([LEARNED] if checkpoint else []) + list(BASELINES)
+        names = (([LEARNED] if checkpoint else []) + ([CARVING] if args.carving else [])
+                 + list(BASELINES))
     unknown = [n for n in names if n not in known]
     if unknown:
         raise ValueError(f"unknown methods {unknown}; choose from {known}")
     if (LEARNED in names or args.attribution) and checkpoint is None:
         raise ValueError("method 'learned' and --attribution need --checkpoint")
+    if CARVING in names and args.carving is None:
+        raise ValueError(f"method {CARVING!r} needs --carving")
     methods: dict[str, WeightMethod] = {}
     for name in names:
         if name == LEARNED:
             methods[name] = learned_method(require_file(checkpoint, "checkpoint"),
                                            args.device, settings)
+        elif name == CARVING:
+            methods[name] = carving_method(require_file(args.carving, "carving checkpoint"),
+                                           settings)
         elif name == GROUND_TRUTH:
             methods[name] = ground_truth_method(settings)
         else:
@@ -111,11 +119,15 @@ def add_evaluate(commands: argparse._SubParsersAction) -> None:
     parser.add_argument("--checkpoint", type=Path, default=None,
                         help="trained network (RUN/best.pt); without it only the baselines "
                         "are compared with the ground truth")
+    parser.add_argument("--carving", type=Path, default=None,
+                        help=f"trained carving classifier (`train-carving`): adds method "
+                        f"{CARVING}, the cotangent L of the points' Delaunay tets it keeps")
     parser.add_argument("--handles", type=int, nargs="+", default=[16, 32],
                         help="handle counts (default: 16 32)")
     parser.add_argument("--out", type=Path, required=True, help="report folder")
     parser.add_argument("--methods", nargs="+", default=None,
                         help=f"methods to compare: {LEARNED} (needs --checkpoint), "
+                        f"{CARVING} (needs --carving), "
                         f"{GROUND_TRUTH} (a sanity row, zero error), or baselines "
                         f"{', '.join(BASELINES)}; default: {LEARNED} if a checkpoint is given, "
                         "and every baseline")

@@ -21,37 +21,18 @@ PIFu presets:
 
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field, fields, replace
-from typing import Any
+from dataclasses import dataclass, field, replace
 
 from pipelines.reconstruction.crop import DEFAULT_MARGIN
-from schemas.options import option
+from schemas.options import JsonConfig, option
 
 VIEW_FILTERS = ("orthographic", "all")
 MODELS = ("layers", "pifu")
 NORMS = ("group", "batch")
 
 
-class _JsonConfig:
-    """JSON round trip shared by both configs (checkpoints store them as JSON)."""
-
-    def to_json(self) -> str:
-        """The config as a JSON string."""
-        return json.dumps(asdict(self), sort_keys=True)  # type: ignore[call-overload]
-
-    @classmethod
-    def from_dict(cls, values: dict[str, Any]) -> Any:
-        """Rebuild from field values (lists back to tuples); unknown fields are an error."""
-        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        unknown = set(values) - known
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})
-
-
 @dataclass(frozen=True)
-class ReconModelConfig(_JsonConfig):
+class ReconModelConfig(JsonConfig):
     """Architecture and input of the reconstructor.
 
     Attributes
@@ -101,7 +82,7 @@ class ReconModelConfig(_JsonConfig):
 
 
 @dataclass(frozen=True)
-class _ViewRun(_JsonConfig):
+class _ViewRun(JsonConfig):
     """What both reconstructors' runs share: which views they train on, how crops are
     jittered, the shuffle buffer, the seed and the starting weights (see `ReconTrainConfig`'s
     attributes)."""
@@ -179,7 +160,7 @@ class ReconTrainConfig(_ViewRun):
 
 
 @dataclass(frozen=True)
-class LayeredModelConfig(_JsonConfig):
+class LayeredModelConfig(JsonConfig):
     """Architecture and input of the layered-depth reconstructor.
 
     Attributes

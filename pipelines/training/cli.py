@@ -1,12 +1,14 @@
 """`train`: fit the Laplacian network to `datagen supervise` shards (`train laplacian`, or
 `train` with no subcommand) or the image reconstructor to `datagen render` shards
-(`train recon`; see `train recon --help`); `train curve RUN ...` plots runs' curves.
+(`train recon`; see `train recon --help`) or the Delaunay carving classifier to `datagen
+supervise` shards (`train carving`); `train curve RUN ...` plots runs' curves.
 
 Examples
 --------
   train --shards DATA/supervision --out runs/small --config small --device cpu
   train laplacian --shards DATA/supervision --out runs/small --resume
   train recon --shards DATA/render --out runs/recon --config cpu --threads 1
+  train carving --shards DATA/supervision --out runs/carving
   train curve runs/small runs/recon --out curves.png --metrics loss
   torchrun --nproc_per_node 4 -m pipelines.training.cli --shards DATA/supervision \\
       --out runs/paper --device cuda --workers 4
@@ -36,7 +38,7 @@ from pipelines.training.presets import PRESETS
 from schemas.options import option_values
 from schemas.storage import location
 
-RECON, LAPLACIAN, CURVE = "recon", "laplacian", "curve"
+RECON, LAPLACIAN, CARVING, CURVE = "recon", "laplacian", "carving", "curve"
 LAPLACIAN_TRAINER = Trainer(
     prog="train", description=__doc__ or "",
     shards_help="DATA/supervision folders written by `datagen supervise` (paths, or URIs "
@@ -68,6 +70,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from pipelines.reconstruction.train_cli import recon_main
 
         return recon_main(argv[1:])
+    if argv[:1] == [CARVING]:
+        from pipelines.carving.train_cli import carving_main
+
+        return carving_main(argv[1:])
     if argv[:1] == [CURVE]:
         from pipelines.trainer.curves import curve_main
 

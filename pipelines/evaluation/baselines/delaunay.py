@@ -10,6 +10,8 @@ Delaunay tets of 6 anny validation clouds scored a Weight L1 of 0.116 (16 handle
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import igl
 import numpy as np
 import scipy.sparse as sp
@@ -28,18 +30,37 @@ GRAPH_K = 8
 FLAT = 1e-6
 
 
+@dataclass(frozen=True)
+class DelaunayTets:
+    """The non-flat Delaunay tets [m, 4] of a cloud and their face neighbours [m, 4] (-1 on
+    the convex hull or where the neighbour was flat)."""
+
+    tets: np.ndarray
+    neighbours: np.ndarray
+
+
+def delaunay_tets(points: np.ndarray) -> DelaunayTets:
+    """Qhull's Delaunay tetrahedralization of `points` [n, 3] without its flat tets
+    (cospherical points), whose cotangents are undefined."""
+    points = as_points(points)
+    try:
+        triangulation = Delaunay(points)
+    except QhullError as error:
+        raise BaselineFailure("delaunay", f"no Delaunay tetrahedralization: {error}") from error
+    tets = triangulation.simplices.astype(np.int64)
+    volumes = np.abs(igl.volume(points, tets))
+    keep = volumes > FLAT * np.median(volumes)
+    new_index = np.full(len(tets) + 1, -1, dtype=np.int64)
+    new_index[:-1][keep] = np.arange(keep.sum())
+    return DelaunayTets(tets[keep], new_index[triangulation.neighbors[keep]])
+
+
 def enclosed_delaunay_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """The Delaunay tets of `points` [n, 3] whose centroid the surface (V, F) encloses
     (generalized winding number above 1/2, so small holes in the surface do not matter), as
-    [m, 4] vertex indices; flat tets (cospherical points), whose cotangents are undefined,
-    are left out."""
-    try:
-        tets = Delaunay(points).simplices.astype(np.int64)
-    except QhullError as error:
-        raise BaselineFailure("delaunay", f"no Delaunay tetrahedralization: {error}") from error
-    volumes = np.abs(igl.volume(points, tets))
-    tets = tets[volumes > FLAT * np.median(volumes)]
-    centroids = points[tets].mean(axis=1)
+    [m, 4] vertex indices."""
+    tets = delaunay_tets(points).tets
+    centroids = as_points(points)[tets].mean(axis=1)
     inside = igl.winding_number(np.asarray(V, np.float64), np.asarray(F, np.int64), centroids)
     return tets[inside > 0.5]
 
