@@ -7,9 +7,11 @@ from __future__ import annotations
 from pathlib import Path
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
-# The reconstructor (`train recon`) and the Laplacian network (`train`).
+# The reconstructor (`train recon`), the Laplacian network (`train`) and the Delaunay carving
+# classifier (`train carving`).
 DEFAULT_RECON = MODELS / "reconstructor.pt"
 DEFAULT_LAPLACIAN = MODELS / "laplacian.pt"
+DEFAULT_CARVING = MODELS / "carving.pt"
 # The fTetWild preset of the shipped Laplacian network's training shapes (`datagen supervise
 # --quality default`): reconstructed surfaces are filled with it, so that the network sees the
 # point distribution it was trained on (`fast` leaves almost every point on the boundary).

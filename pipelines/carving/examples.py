@@ -21,14 +21,16 @@ _COLUMNS = ["sample_id", "points", "tets"]
 def build_examples(shards: list[Path], split: str, cache: Path, *,
                    progress: bool = True) -> list[Path]:
     """Write `cache/<sample_id>.npz` (features X [m, f], labels y [m]) for every row of
-    `split` in the shard folders that has none yet; return every row's file. A row whose
-    points have no Delaunay tetrahedralization is skipped with a message."""
+    `split` in the shard folders that has none yet; return every row's file, once per sample
+    id (a row that two folders hold counts once). A row whose points have no Delaunay
+    tetrahedralization is skipped with a message."""
     cache.mkdir(parents=True, exist_ok=True)
-    files = []
+    files: list[Path] = []
     for folder in shards:
         dataset = ds.dataset(folder, format="parquet")
         rows = dataset.to_table(columns=["sample_id"], filter=ds.field("split") == split)
-        ids = rows.column("sample_id").to_pylist()
+        ids = [i for i in dict.fromkeys(rows.column("sample_id").to_pylist())
+               if cache / f"{i}.npz" not in files]
         todo = [i for i in ids if not (cache / f"{i}.npz").exists()]
         files += [cache / f"{i}.npz" for i in ids]
         if not todo:

@@ -1,5 +1,6 @@
 """The checkpoints under models/: present, small enough to ship, documented in models/README.md,
-and the Laplacian network as good on held-out bodies as when it was shipped."""
+and the Laplacian network and the carving classifier as good on held-out bodies as when they
+were shipped."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import json
 
 import pytest
 
+from pipelines.carving.method import carving_method
 from pipelines.deform.handles import farthest_point_handles
 from pipelines.evaluation.methods import (
     BASELINES,
@@ -20,14 +22,15 @@ from pipelines.reconstruction.evaluate import in_view_frame
 from pipelines.reconstruction.inflation import InflatedSilhouette
 from pipelines.reconstruction.metrics import inside, occupancy_iou
 from pipelines.reconstruction.reconstruct import load_reconstructor, reconstruct_surface
-from pipelines.shipped_models import DEFAULT_LAPLACIAN, DEFAULT_RECON, MODELS
+from pipelines.shipped_models import DEFAULT_CARVING, DEFAULT_LAPLACIAN, DEFAULT_RECON, MODELS
 from tests.fixtures.heldout import SHAPES, heldout_shape
 from tests.fixtures.heldout_views import VIEWS, heldout_view
 
 LIMIT_BYTES = 25 * 2**20
 
 
-@pytest.mark.parametrize("path", [DEFAULT_RECON, DEFAULT_LAPLACIAN], ids=lambda p: p.name)
+@pytest.mark.parametrize("path", [DEFAULT_RECON, DEFAULT_LAPLACIAN, DEFAULT_CARVING],
+                         ids=lambda p: p.name)
 def test_shipped_model_is_present_small_and_documented(path):
     assert path.is_file(), f"{path} is missing; models/README.md says how to make it"
     assert path.stat().st_size <= LIMIT_BYTES
@@ -79,3 +82,22 @@ def test_shipped_laplacian_beats_nmlap_on_held_out_bodies(mesh_id: str) -> None:
     nmlap = weight_l1(truth, BASELINES["nmlap"](settings).prepare(points)(handles))
     assert learned < 1.15 * MEASURED[mesh_id]
     assert learned < 0.8 * nmlap
+
+
+# Weight L1 (x100, 16 handles) of the shipped carving classifier on the same shapes, measured
+# when it was shipped (the ball-pivoting Delaunay baseline: 0.466 and 0.727).
+CARVING_MEASURED = {"subject-0008/pose-00": 0.210, "subject-0012/pose-02": 0.499}
+
+
+@pytest.mark.parametrize("mesh_id", SHAPES)
+def test_shipped_carving_beats_the_delaunay_baseline_on_held_out_bodies(mesh_id: str) -> None:
+    shape = heldout_shape(mesh_id)
+    settings = SolverSettings(workers=1)
+    handles = farthest_point_handles(shape.points, 16, seed=0)
+    truth = ground_truth_method(settings).prepare(shape)(handles)
+    points = shape.points_only()
+    carved = weight_l1(truth, carving_method(DEFAULT_CARVING, settings).prepare(points)(handles))
+    delaunay = weight_l1(truth, BASELINES["ball_pivoting_delaunay"](settings)
+                         .prepare(points)(handles))
+    assert carved < 1.15 * CARVING_MEASURED[mesh_id]
+    assert carved < delaunay
