@@ -11,6 +11,7 @@ import igl
 import numpy as np
 import pytest
 import torch
+import trimesh
 
 from pipelines.carving.classifier import (
     CarvingNet,
@@ -26,6 +27,7 @@ from pipelines.carving.laplacian import carved_laplacian
 from pipelines.carving.loop import train_carving
 from pipelines.cli import main as popout
 from pipelines.evaluation.baselines.delaunay import delaunay_tets
+from pipelines.shipped_models import DEFAULT_CARVING
 from pipelines.trainer.run_options import RunOptions
 from pipelines.training.cli import main as train_cli
 from tests.fixtures.tetmesh import capsule_tets
@@ -153,3 +155,29 @@ def test_train_carving_command_and_evaluate_with_its_checkpoint(
     assert np.isfinite(float(rows[0]["weight_l1_6"]))
     assert popout(["evaluate", "--shards", str(supervision_dir), "--methods",
                    "learned_carving", "--out", str(out), "--quiet"]) != 0
+
+
+def test_popout_deform_with_the_shipped_carving_classifier(two_capsules, tmp_path: Path) -> None:
+    points = two_capsules[0] * 3.0 - 1.0
+    handles = [0, 300, len(points) // 2, len(points) - 1]
+    moved = points[handles] + np.array([[0.3, 0, 0], [0, 0.2, 0], [0, 0, 0], [0.1, 0.1, 0]])
+    trimesh.PointCloud(points).export(tmp_path / "in.ply")
+    (tmp_path / "handles.txt").write_text("".join(f"{i}\n" for i in handles))
+    (tmp_path / "targets.txt").write_text("".join(" ".join(map(str, t)) + "\n" for t in moved))
+    out, weights_out = tmp_path / "out.ply", tmp_path / "w.npy"
+    assert popout(["deform", "--points", str(tmp_path / "in.ply"), "--handles",
+                   str(tmp_path / "handles.txt"), "--targets", str(tmp_path / "targets.txt"),
+                   "--carving", str(DEFAULT_CARVING), "--out", str(out), "--weights-out",
+                   str(weights_out)]) == 0
+    weights = np.load(weights_out)
+    assert weights.shape == (len(points), len(handles))
+    assert np.allclose(weights.sum(axis=1), 1.0)
+    assert np.allclose(np.asarray(trimesh.load(out).vertices)[handles], moved, atol=1e-5)
+    # the same translation on every handle moves every point by it
+    (tmp_path / "targets.txt").write_text(
+        "".join(" ".join(map(str, t)) + "\n" for t in points[handles] + [0.5, -0.25, 1.0]))
+    assert popout(["deform", "--points", str(tmp_path / "in.ply"), "--handles",
+                   str(tmp_path / "handles.txt"), "--targets", str(tmp_path / "targets.txt"),
+                   "--carving", str(DEFAULT_CARVING), "--out", str(out)]) == 0
+    assert np.allclose(np.asarray(trimesh.load(out).vertices), points + [0.5, -0.25, 1.0],
+                       atol=1e-5)
