@@ -44,8 +44,9 @@ def _neighbour_aggregates(values: np.ndarray, neighbours: np.ndarray) -> np.ndar
 
 
 def tet_features(points: np.ndarray, delaunay: DelaunayTets) -> np.ndarray:
-    """Per-tet features [m, N_FEATURES] (float32): the tet's own, then its face neighbours' and
-    their neighbours' means, mins and maxes of four of them.
+    """Per-tet features [m, N_FEATURES] (float32): the tet's own; the mean, min and max of four
+    of them over its face neighbours; and the mean, min and max of those neighbour means over
+    its face neighbours again (two rings of context).
 
     Own: log circumradius, longest and shortest edge, volume (to the local spacing), radius
     ratio, winding number of the ball-pivoting surface at the centroid, hull faces, the

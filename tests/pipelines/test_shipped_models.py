@@ -86,7 +86,7 @@ def test_shipped_laplacian_beats_nmlap_on_held_out_bodies(mesh_id: str) -> None:
 
 # Weight L1 (x100, 16 handles) of the shipped carving classifier on the same shapes, measured
 # when it was shipped (the ball-pivoting Delaunay baseline: 0.466 and 0.727).
-CARVING_MEASURED = {"subject-0008/pose-00": 0.210, "subject-0012/pose-02": 0.499}
+CARVING_MEASURED = {"subject-0008/pose-00": 0.120, "subject-0012/pose-02": 0.425}
 
 
 @pytest.mark.parametrize("mesh_id", SHAPES)
