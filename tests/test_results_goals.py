@@ -25,16 +25,19 @@ def _write_table(path: Path, rows: dict[str, tuple[float, float]]) -> None:
 
 
 def test_each_handle_count_takes_its_own_best_baseline(tmp_path: Path) -> None:
-    tables = {"benchmark": {"learned": (0.6, 0.4), "poisson": (0.8, 0.6), "nmlap": (1.0, 0.45)},
-              "benchmark/families-seen": {"learned": (0.9, 0.5), "poisson": (1.0, float("nan")),
+    # the network's row ("learned") is never the best baseline, even where it is lowest
+    tables = {"benchmark": {"learned_carving": (0.6, 0.4), "learned": (0.1, 0.1),
+                            "poisson": (0.8, 0.6), "nmlap": (1.0, 0.45)},
+              "benchmark/families-seen": {"learned_carving": (0.9, 0.5),
+                                          "poisson": (1.0, float("nan")),
                                           "knn_graph": (2.0, 1.0)},
-              "benchmark/families-unseen": {"learned": (1.0, 0.5), "nmlap": (1.0, 0.4)}}
+              "benchmark/families-unseen": {"learned_carving": (1.0, 0.5), "nmlap": (1.0, 0.4)}}
     for folder, rows in tables.items():
         _write_table(tmp_path / folder, rows)
     rows = {(r["test_set"], r["handles"]): r for r in goals.goals_rows(tmp_path)}
     anny16, anny32 = rows["anny test subjects", 16], rows["anny test subjects", 32]
     assert (anny16["baseline"], anny16["met"]) == ("poisson", True)
-    assert anny16["ratio"] == pytest.approx(0.75)
+    assert anny16["ratio"] == pytest.approx(0.75) and anny16["network"] == 0.1
     assert anny32["baseline"] == "nmlap" and not anny32["met"]
     # a baseline that scored no shape (NaN) is not the best one
     assert rows["held-out instances of seen families", 32]["baseline"] == "knn_graph"
@@ -46,4 +49,4 @@ def test_each_handle_count_takes_its_own_best_baseline(tmp_path: Path) -> None:
 def test_the_committed_tables_give_every_row() -> None:
     rows = goals.goals_rows()
     assert len(rows) == 6
-    assert all(r["baseline"] != "learned" and r["ratio"] > 0 for r in rows)
+    assert all(r["baseline"] not in goals.LEARNED and r["ratio"] > 0 for r in rows)
