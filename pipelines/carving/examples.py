@@ -58,12 +58,11 @@ def row_examples(points: np.ndarray, mesh_tets: np.ndarray) -> tuple[np.ndarray,
     return tet_features(points, delaunay), inside_labels(points, delaunay.tets, mesh_tets)
 
 
-def load_examples(files: list[Path]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """All rows' features and labels stacked, with each tet's row index."""
-    X, y, row = [], [], []
-    for index, file in enumerate(files):
+def load_examples(files: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+    """All rows' features and labels, stacked."""
+    X, y = [], []
+    for file in files:
         with np.load(file) as data:
             X.append(data["X"])
             y.append(data["y"])
-            row.append(np.full(len(data["y"]), index, dtype=np.int32))
-    return np.concatenate(X), np.concatenate(y), np.concatenate(row)
+    return np.concatenate(X), np.concatenate(y)

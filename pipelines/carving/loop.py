@@ -63,7 +63,7 @@ def _examples(shards: Sequence[Path], split: str, out: Path,
     files = build_examples(list(shards), split, out / "examples" / split, progress=progress)
     if not files:
         return torch.zeros(0), torch.zeros(0)
-    X, y, _ = load_examples(files)
+    X, y = load_examples(files)
     return torch.from_numpy(X), torch.from_numpy(y.astype(np.float32))
 
 

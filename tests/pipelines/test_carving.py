@@ -113,7 +113,7 @@ def test_trained_classifier_beats_the_majority_class(supervision_dir: Path,
     model = load_carving(tmp_path / "run" / "best.pt")
     files = build_examples([supervision_dir], "train", tmp_path / "run" / "examples" / "train",
                            progress=False)
-    X, y, _ = load_examples(files)
+    X, y = load_examples(files)
     accuracy = ((inside_probability(model, X) > 0.5) == y).mean()
     assert accuracy > max(y.mean(), 1 - y.mean()) + 0.05
 
