@@ -120,7 +120,7 @@ def add_evaluate(commands: argparse._SubParsersAction) -> None:
                         help="trained network (RUN/best.pt); without it only the baselines "
                         "are compared with the ground truth")
     parser.add_argument("--carving", type=Path, default=None,
-                        help=f"trained carving classifier (`train-carving`): adds method "
+                        help=f"trained carving classifier (`train carving`): adds method "
                         f"{CARVING}, the cotangent L of the points' Delaunay tets it keeps")
     parser.add_argument("--handles", type=int, nargs="+", default=[16, 32],
                         help="handle counts (default: 16 32)")
@@ -130,7 +130,7 @@ def add_evaluate(commands: argparse._SubParsersAction) -> None:
                         f"{CARVING} (needs --carving), "
                         f"{GROUND_TRUTH} (a sanity row, zero error), or baselines "
                         f"{', '.join(BASELINES)}; default: {LEARNED} if a checkpoint is given, "
-                        "and every baseline")
+                        f"{CARVING} if --carving is, and every baseline")
     parser.add_argument("--oracle-surface", action="store_true",
                         help="also run the reconstruction baselines on the exact input "
                         "surface's vertices (an oracle setting, reported in its own table)")

@@ -50,6 +50,7 @@ def delaunay_tets(points: np.ndarray) -> DelaunayTets:
     tets = triangulation.simplices.astype(np.int64)
     volumes = np.abs(igl.volume(points, tets))
     keep = volumes > FLAT * np.median(volumes)
+    # Qhull's neighbour -1 (the hull) reads the last slot, -1 like a dropped flat neighbour.
     new_index = np.full(len(tets) + 1, -1, dtype=np.int64)
     new_index[:-1][keep] = np.arange(keep.sum())
     return DelaunayTets(tets[keep], new_index[triangulation.neighbors[keep]])
