@@ -72,6 +72,10 @@ def train_carving(shards: Sequence[Path], out: Path, model_config: CarvingModelC
     """Train (or resume) the carving classifier on the tets of the shard folders' train rows,
     validated on their val rows; see the module docstring for the run directory."""
     options = options or RunOptions()
+    missing = [str(folder) for folder in shards if not Path(folder).is_dir()]
+    if missing:
+        raise ValueError(f"no shard folder at {', '.join(missing)}; pass DATA/supervision "
+                         "folders written by `datagen supervise`")
     out = Path(out)
     last = out / "last.pt"
     if last.exists() and not options.resume:

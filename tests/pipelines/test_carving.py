@@ -144,6 +144,9 @@ def test_train_carving_command_and_evaluate_with_its_checkpoint(
     assert train_cli(["carving", "--shards", str(supervision_dir), "--out", str(run),
                       "--config", "tiny", "--no-progress"]) == 2
     assert "--resume" in capsys.readouterr().err
+    assert train_cli(["carving", "--shards", str(tmp_path / "none"), "--out",
+                      str(tmp_path / "other"), "--no-progress"]) == 2
+    assert "no shard folder" in capsys.readouterr().err
     out = tmp_path / "report"
     assert popout(["evaluate", "--shards", str(supervision_dir), "--carving",
                    str(run / "best.pt"), "--methods", "learned_carving", "--handles", "6",
