@@ -13,7 +13,6 @@ Examples
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -28,13 +27,10 @@ from pipelines.trainer.command import (
     with_flags,
 )
 from pipelines.trainer.control import TrainSummary
-from pipelines.trainer.run_options import RunOptions
-from schemas.options import OPTION_KEY
+from pipelines.trainer.run_options import RunOptions, run_specs_without
 
 # RunOptions' flags that mean something here (the examples sit in memory: no loader workers).
-_RUN_SPECS = {f.name: f.metadata[OPTION_KEY] for f in dataclasses.fields(RunOptions)
-              if OPTION_KEY in f.metadata and f.name not in ("plan_in_workers", "workers",
-                                                             "device")}
+_RUN_SPECS = run_specs_without("plan_in_workers", "workers", "device")
 CARVING_TRAINER = Trainer(
     prog="train carving", description=__doc__ or "",
     shards_help="DATA/supervision folders written by `datagen supervise`",

@@ -16,7 +16,6 @@ Examples
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -39,12 +38,10 @@ from pipelines.trainer.command import (
     with_flags,
 )
 from pipelines.trainer.control import TrainSummary
-from pipelines.trainer.run_options import RunOptions
-from schemas.options import OPTION_KEY
+from pipelines.trainer.run_options import RunOptions, run_specs_without
 
 # RunOptions' flags that mean something here (the sampling-plan switch is the Laplacian's).
-_RUN_SPECS = {f.name: f.metadata[OPTION_KEY] for f in dataclasses.fields(RunOptions)
-              if OPTION_KEY in f.metadata and f.name != "plan_in_workers"}
+_RUN_SPECS = run_specs_without("plan_in_workers")
 _COMMON = dict(prog="train recon", description=__doc__ or "",
                shards_help="DATA/render folders written by `datagen render`", shards_type=Path,
                shards_nargs="+", load_checkpoint=load_recon_checkpoint, run_specs=_RUN_SPECS)

@@ -3,9 +3,9 @@ every trainer; none of it changes what a run learns."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
-from schemas.options import option
+from schemas.options import OPTION_KEY, Option, option
 
 
 @dataclass(frozen=True)
@@ -47,3 +47,9 @@ class RunOptions:
     log_every: int = field(default=10, metadata=option("steps between CSV train rows"))
     progress: bool = field(default=True, metadata=option("no progress bar"))
     deterministic: bool = True
+
+
+def run_specs_without(*names: str) -> dict[str, Option]:
+    """RunOptions' flags less `names`: for a trainer to which those mean nothing."""
+    return {f.name: f.metadata[OPTION_KEY] for f in fields(RunOptions)
+            if OPTION_KEY in f.metadata and f.name not in names}
