@@ -11,17 +11,20 @@ import numpy as np
 import pytest
 import trimesh
 
-from pipelines.deform.bbw import BBWConvergenceError
+from pipelines.deform.bbw import BBWConvergenceError, bbw_weights
 from pipelines.deform.handles import farthest_point_handles, handle_regions, handle_vertices
 from pipelines.evaluation.baselines.delaunay import (
+    delaunay_tets,
     enclosed_delaunay_tets,
     surface_delaunay_laplacian,
+    tet_laplacian,
 )
 from pipelines.evaluation.baselines.pointcloud import knn_graph_laplacian, nmlap, pcd_laplace
 from pipelines.evaluation.baselines.reconstruction import reconstruct_tets, tet_interpolation
 from pipelines.evaluation.baselines.surfaces import RECONSTRUCTIONS
 from pipelines.evaluation.methods import BASELINES, SolverSettings
 from pipelines.evaluation.shapes import EvalShape
+from pipelines.inference.assemble import energy_matrix
 from tests.fixtures.tetmesh import capsule_tets
 
 HANDLES = 6
@@ -178,3 +181,24 @@ def test_delaunay_baseline_follows_igl_convention_on_a_volumetric_cloud(
     weights = BASELINES["ball_pivoting_delaunay"](SolverSettings()).prepare(
         points_only(volume_points))(poles(volume_points))
     assert_falls_along_height(volume_points, weights)
+
+
+def test_points_in_no_kept_tet_are_joined_at_the_scale_of_the_tets() -> None:
+    # Keep only the Delaunay tets of a bar's left half: the right half's points are in no tet,
+    # and BBW must still converge with handles among them, each holding its neighbours.
+    rng = np.random.default_rng(0)
+    points = rng.uniform(-1.0, 1.0, (1500, 3)) * [1.0, 0.3, 0.3]
+    tets = delaunay_tets(points).tets
+    tets = tets[points[tets].mean(axis=1)[:, 0] < 0.0]
+    in_tets = np.bincount(tets.ravel(), minlength=len(points)) > 0
+    L, mass = tet_laplacian(points, tets)
+    A = energy_matrix(L, 1.0 / mass, 1e-8)
+    diagonal = A.diagonal()
+    assert np.median(diagonal[~in_tets]) > 1e-2 * np.median(diagonal[in_tets])
+    handles = np.asarray(farthest_point_handles(points, 6, seed=0))
+    assert not in_tets[handles].all()
+    weights = bbw_weights(A, handles, workers=1)
+    np.testing.assert_allclose(weights.sum(axis=1), 1.0)
+    for column in np.flatnonzero(~in_tets[handles]):
+        distance = np.linalg.norm(points - points[handles[column]], axis=1)
+        assert weights[np.argsort(distance)[1:9], column].min() > 0.5

@@ -22,8 +22,11 @@ from pipelines.evaluation.baselines import BaselineFailure, as_points
 from pipelines.evaluation.baselines.pointcloud import graph_laplacian
 from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 
-# A kNN graph this much weaker than L's mean diagonal joins the points that no kept tet
-# reaches, so that A has no part without a handle.
+# A kNN graph joins the kept tets' separate parts at this fraction of L's mean diagonal, so
+# that A has no part without a handle. Edges to a point that no kept tet reaches get L's full
+# scale instead: joined that faintly, such a point's rows of A are about 1e-6 of the rest, and
+# BBW's interior point stalls or leaves it without weight (a carving that dropped half of a
+# box's tets failed so; at full scale it scored 1.9 against the box's true weights).
 GRAPH_WEIGHT = 1e-3
 GRAPH_K = 8
 # Tets with less than this fraction of the median volume are flat.
@@ -68,20 +71,24 @@ def enclosed_delaunay_tets(points: np.ndarray, V: np.ndarray, F: np.ndarray) -> 
 
 def tet_laplacian(points: np.ndarray, tets: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
     """Cotangent L (libigl's convention) and lumped mass diagonal of `tets` on all `points`,
-    plus a faint kNN graph over all points so that points in no tet stay joined (they get the
-    median mass)."""
+    plus a kNN graph over all points: faint between points of the tets, at L's scale on the
+    edges of points in no tet (they get the median mass), so that every point stays joined."""
     if len(tets) == 0:
-        raise BaselineFailure("delaunay", "the surface encloses no Delaunay tet of the points")
+        raise BaselineFailure("delaunay", "no Delaunay tet of the points is inside")
     L = sp.csr_matrix(igl.cotmatrix(points, tets))
     mass = igl.massmatrix(points, tets, igl.MASSMATRIX_TYPE_BARYCENTRIC).diagonal()
     n = len(points)
     knn = knn_pairs(points.astype(np.float32), min(GRAPH_K, n - 1))
-    W = sp.csr_matrix((np.ones(knn.size), (np.repeat(np.arange(n), knn.shape[1]), knn.ravel())),
-                      shape=(n, n))
-    graph = graph_laplacian(W.maximum(W.T))
-    scale = GRAPH_WEIGHT * abs(L.diagonal()).mean() / abs(graph.diagonal()).mean()
+    edges = sp.coo_matrix((np.ones(knn.size), (np.repeat(np.arange(n), knn.shape[1]),
+                                                knn.ravel())), shape=(n, n))
+    edges = sp.coo_matrix(edges.maximum(edges.T))
+    unit = abs(L.diagonal()).mean() / abs(graph_laplacian(edges.tocsr()).diagonal()).mean()
+    in_tets = np.bincount(tets.ravel(), minlength=n) > 0
+    faint = in_tets[edges.row] & in_tets[edges.col]
+    weights = unit * np.where(faint, GRAPH_WEIGHT, 1.0)
+    graph = graph_laplacian(sp.csr_matrix((weights, (edges.row, edges.col)), shape=(n, n)))
     mass = np.where(mass > 0, mass, np.median(mass[mass > 0]))
-    return (L + scale * graph).tocsr(), np.asarray(mass, dtype=np.float64)
+    return (L + graph).tocsr(), np.asarray(mass, dtype=np.float64)
 
 
 def surface_delaunay_laplacian(points: np.ndarray, method: str = "ball_pivoting", *,
