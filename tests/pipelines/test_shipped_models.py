@@ -84,9 +84,10 @@ def test_shipped_laplacian_beats_nmlap_on_held_out_bodies(mesh_id: str) -> None:
     assert learned < 0.8 * nmlap
 
 
-# Weight L1 (x100, 16 handles) of the shipped carving classifier on the same shapes, measured
-# when it was shipped (the ball-pivoting Delaunay baseline: 0.466 and 0.727).
-CARVING_MEASURED = {"subject-0008/pose-00": 0.120, "subject-0012/pose-02": 0.425}
+# Weight L1 (x100, 16 handles) of the shipped carving classifier on the same shapes (the
+# ball-pivoting Delaunay baseline: 0.466 and 0.727), measured when it was shipped and again
+# since the points in no kept tet are joined at L's scale (0.120 before: one such point).
+CARVING_MEASURED = {"subject-0008/pose-00": 0.115, "subject-0012/pose-02": 0.425}
 
 
 @pytest.mark.parametrize("mesh_id", SHAPES)
