@@ -9,9 +9,7 @@ epoch, so a resumed run skips the batches it already took and ends where an unbr
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
-from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -26,9 +24,16 @@ from pipelines.carving.classifier import (
 from pipelines.carving.config import CarvingModelConfig, CarvingTrainConfig
 from pipelines.carving.examples import build_examples, load_examples
 from pipelines.laplacian.checkpoints import check_same_config
-from pipelines.trainer.control import Progress, TrainSummary, rng_state, set_rng_state
+from pipelines.trainer.control import (
+    Progress,
+    TrainSummary,
+    restore_run,
+    resume_checkpoint,
+    resume_state,
+    rng_state,
+)
 from pipelines.trainer.fit import Run, fit
-from pipelines.trainer.metrics_log import MetricsLog
+from pipelines.trainer.metrics_log import MetricsLog, phase_writer
 from pipelines.trainer.run_options import RunOptions
 
 TERMS = ("loss", "accuracy")
@@ -77,14 +82,12 @@ def train_carving(shards: Sequence[Path], out: Path, model_config: CarvingModelC
         raise ValueError(f"no shard folder at {', '.join(missing)}; pass DATA/supervision "
                          "folders written by `datagen supervise`")
     out = Path(out)
-    last = out / "last.pt"
-    if last.exists() and not options.resume:
-        raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
-                         "choose another --out")
-    checkpoint = load_carving_checkpoint(last) if options.resume else None
+    checkpoint = resume_checkpoint(out, options.resume, load_carving_checkpoint)
     if checkpoint is not None:
-        check_same_config(checkpoint["model_config"], model_config, "carving model", last)
-        check_same_config(checkpoint["train_config"], config, "carving training", last)
+        check_same_config(checkpoint["model_config"], model_config, "carving model",
+                          out / "last.pt")
+        check_same_config(checkpoint["train_config"], config, "carving training",
+                          out / "last.pt")
     features, labels = _examples(shards, "train", out, options.progress)
     if len(labels) == 0:
         raise ValueError(f"no train rows in {[str(s) for s in shards]}")
@@ -100,27 +103,16 @@ def train_carving(shards: Sequence[Path], out: Path, model_config: CarvingModelC
                                                    total_steps=config.epochs * steps_per_epoch)
     progress = Progress()
     if checkpoint is not None:
-        model.load_state_dict(checkpoint["model"])
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        schedule.load_state_dict(checkpoint["schedule"])
-        progress = Progress(**checkpoint["progress"])
-        set_rng_state(checkpoint["rng"])
+        progress = restore_run(checkpoint, model, optimizer, schedule, checkpoint["rng"])
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
                      columns=LOG_FIELDS)
-    started = time.perf_counter()
+    write = phase_writer(log, progress, optimizer, "tets_per_s", config.batch_size)
 
     def save(path: Path) -> None:
         save_carving_checkpoint(path, {
             "model_config": model_config.to_json(), "train_config": config.to_json(),
-            "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-            "schedule": schedule.state_dict(), "progress": asdict(progress),
+            "model": model.state_dict(), **resume_state(optimizer, schedule, progress),
             "rng": rng_state()})
-
-    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
-        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
-                                            "tets_per_s": steps_per_s * config.batch_size}
-        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
-                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
 
     def batches(epoch: int, skip: int) -> list[torch.Tensor]:
         order = torch.Generator().manual_seed(config.seed * 1_000_003 + epoch)

@@ -17,9 +17,8 @@ gradient stops at the shape features. The layered model's is `layer_loss.layer_l
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,9 +46,16 @@ from pipelines.reconstruction.layer_loss import layer_loss
 from pipelines.reconstruction.layer_targets import LayerExamples
 from pipelines.reconstruction.layered_model import LayeredModel
 from pipelines.reconstruction.model import ReconModel
-from pipelines.trainer.control import Progress, TrainSummary, rng_state, set_rng_state
+from pipelines.trainer.control import (
+    Progress,
+    TrainSummary,
+    restore_run,
+    resume_checkpoint,
+    resume_state,
+    rng_state,
+)
 from pipelines.trainer.fit import Run, fit
-from pipelines.trainer.metrics_log import MetricsLog
+from pipelines.trainer.metrics_log import MetricsLog, phase_writer
 from pipelines.trainer.run_options import RunOptions
 
 RUN_LOG_FIELDS = ("epoch", "step", "phase")
@@ -169,14 +175,12 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
     recipe = RECIPES[type(model_config)]
     options = options or RunOptions()
     out, device = Path(out), torch.device(options.device)
-    last = out / "last.pt"
-    if last.exists() and not options.resume:
-        raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
-                         "choose another --out")
-    checkpoint = load_recon_checkpoint(last) if options.resume else None
+    checkpoint = resume_checkpoint(out, options.resume, load_recon_checkpoint)
     if checkpoint is not None:
-        check_same_config(checkpoint["model_config"], model_config, "reconstructor model", last)
-        check_same_config(checkpoint["train_config"], config, "reconstructor training", last)
+        check_same_config(checkpoint["model_config"], model_config, "reconstructor model",
+                          out / "last.pt")
+        check_same_config(checkpoint["train_config"], config, "reconstructor training",
+                          out / "last.pt")
     train_stream, val_stream = _streams(shards, recipe, model_config, config)
     out.mkdir(parents=True, exist_ok=True)
     steps_per_epoch = train_stream.batches_per_epoch()
@@ -192,27 +196,16 @@ def train_recon(shards: Path | Sequence[Path], out: Path, model_config: Any, con
         model.load_state_dict(initial_weights(Path(config.init), model_config,
                                               load_recon_checkpoint, "reconstructor model"))
     if checkpoint is not None:
-        model.load_state_dict(checkpoint["model"])
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        schedule.load_state_dict(checkpoint["schedule"])
-        progress = Progress(**checkpoint["progress"])
-        set_rng_state(checkpoint["rng"])
+        progress = restore_run(checkpoint, model, optimizer, schedule, checkpoint["rng"])
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=True,
                      columns=(*RUN_LOG_FIELDS, *recipe.terms, *TIMING_LOG_FIELDS))
-    started = time.perf_counter()
+    write = phase_writer(log, progress, optimizer, "views_per_s", config.batch_size)
 
     def save(path: Path) -> None:
         save_recon_checkpoint(path, {
             "model_config": model_config.to_json(), "train_config": config.to_json(),
-            "model": model.state_dict(), "optimizer": optimizer.state_dict(),
-            "schedule": schedule.state_dict(), "progress": asdict(progress),
+            "model": model.state_dict(), **resume_state(optimizer, schedule, progress),
             "rng": rng_state()})
-
-    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
-        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
-                                            "views_per_s": steps_per_s * config.batch_size}
-        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
-                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
 
     def batches(epoch: int, skip: int) -> DataLoader:
         train_stream.set_epoch(epoch, skip)

@@ -1,6 +1,6 @@
 """Run control shared by the training loops: where a run stands and what it returns, RNG
-state capture, deterministic kernels, stopping cleanly on SIGINT/SIGTERM, and the end of an
-epoch (last.pt, best.pt)."""
+state capture, opening and restoring a run's checkpoint, deterministic kernels, stopping
+cleanly on SIGINT/SIGTERM, and the end of an epoch (last.pt, best.pt)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import contextlib
 import math
 import signal
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +49,38 @@ def set_rng_state(state: dict[str, Any]) -> None:
     torch.set_rng_state(state["torch"])
     if "cuda" in state and torch.cuda.is_available():
         torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def resume_checkpoint(out: Path, resume: bool,
+                      load: Callable[[Path], dict[str, Any]]) -> dict[str, Any] | None:
+    """The run folder's `last.pt` read by `load` when resuming, else None; a one-line
+    ValueError when the folder already holds one and `resume` is off."""
+    last = out / "last.pt"
+    if last.exists() and not resume:
+        raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
+                         "choose another --out")
+    return load(last) if resume else None
+
+
+def resume_state(optimizer: torch.optim.Optimizer,
+                    schedule: torch.optim.lr_scheduler.LRScheduler,
+                    progress: Progress) -> dict[str, Any]:
+    """The entries a run resumes from besides its weights: optimizer, schedule and progress."""
+    return {"optimizer": optimizer.state_dict(), "schedule": schedule.state_dict(),
+            "progress": asdict(progress)}
+
+
+def restore_run(checkpoint: dict[str, Any], model: torch.nn.Module,
+                optimizer: torch.optim.Optimizer,
+                schedule: torch.optim.lr_scheduler.LRScheduler,
+                rng: dict[str, Any]) -> Progress:
+    """Load a checkpoint's weights, optimizer and schedule into a run's objects and restore
+    the RNG states `rng` (this process's, from the checkpoint); the run's progress."""
+    model.load_state_dict(checkpoint["model"])
+    optimizer.load_state_dict(checkpoint["optimizer"])
+    schedule.load_state_dict(checkpoint["schedule"])
+    set_rng_state(rng)
+    return Progress(**checkpoint["progress"])
 
 
 @contextlib.contextmanager

@@ -4,8 +4,14 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
+
+import torch
+
+from pipelines.trainer.control import Progress
 
 LOG_FIELDS = ("epoch", "step", "phase", "loss", "loss_L", "loss_W", "loss_M", "edge_acc", "lr",
               "shapes_per_s", "elapsed_s", "loss_action")
@@ -54,3 +60,19 @@ class MetricsLog:
         """Flush and close the TensorBoard writer, if any."""
         if self.tensorboard is not None:
             self.tensorboard.close()
+
+
+def phase_writer(log: MetricsLog, progress: Progress, optimizer: torch.optim.Optimizer,
+                 rate: str, batch_size: int) -> Callable[[str, dict[str, float], float], None]:
+    """The `write` of a `pipelines.trainer.fit.Run`: a row of `log` per phase with the epoch,
+    step, terms and seconds since this call; train rows add the learning rate and `rate`,
+    the items per second (steps per second x `batch_size`)."""
+    started = time.perf_counter()
+
+    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
+        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
+                                            rate: steps_per_s * batch_size}
+        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
+                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
+
+    return write

@@ -13,7 +13,6 @@ adds make GPU runs reproducible only up to rounding).
 
 from __future__ import annotations
 
-import time
 from collections.abc import Sequence
 from dataclasses import asdict
 from functools import partial
@@ -36,9 +35,16 @@ from pipelines.laplacian.checkpoints import (
 from pipelines.laplacian.losses import LossWeights, laplacian_loss
 from pipelines.laplacian.network import LaplacianNet, ModelConfig
 from pipelines.laplacian.pointtransformer import plan_levels
-from pipelines.trainer.control import Progress, TrainSummary, rng_state, set_rng_state
+from pipelines.trainer.control import (
+    Progress,
+    TrainSummary,
+    restore_run,
+    resume_checkpoint,
+    resume_state,
+    rng_state,
+)
 from pipelines.trainer.fit import Run, fit
-from pipelines.trainer.metrics_log import MetricsLog
+from pipelines.trainer.metrics_log import MetricsLog, phase_writer
 from pipelines.trainer.run_options import RunOptions
 from pipelines.training import distributed
 from pipelines.training.config import TrainConfig, build_optimizer, build_schedule
@@ -62,8 +68,7 @@ def _save_checkpoint(path: Path, model: LaplacianNet, optimizer: torch.optim.Opt
     """Write the run's whole state (see `pipelines.laplacian.checkpoints`)."""
     save_checkpoint(path, {
         **_weights(model, train_config, progress),
-        "optimizer": optimizer.state_dict(),
-        "schedule": schedule.state_dict(),
+        **resume_state(optimizer, schedule, progress),
         "rng": rng_states,
         **({} if ema is None else {"ema": ema.state_dict()}),
     })
@@ -162,10 +167,7 @@ def train(
     out = Path(out)
     rank, world, device = distributed.start(options.device)
     last = out / "last.pt"
-    if last.exists() and not options.resume:
-        raise ValueError(f"{out} already holds a checkpoint; pass --resume to continue it or "
-                         f"choose another --out")
-    checkpoint = load_checkpoint(last) if options.resume else None
+    checkpoint = resume_checkpoint(out, options.resume, load_checkpoint)
     if checkpoint is not None:
         check_same_config(checkpoint["model_config"], model_config, "model", last)
         check_same_config(checkpoint["train_config"], config, "training", last)
@@ -183,11 +185,7 @@ def train(
     progress = Progress(world_size=world)
     torch.manual_seed(config.seed + 1 + rank)
     if checkpoint is not None:
-        model.load_state_dict(checkpoint["model"])
-        optimizer.load_state_dict(checkpoint["optimizer"])
-        schedule.load_state_dict(checkpoint["schedule"])
-        progress = Progress(**checkpoint["progress"])
-        set_rng_state(checkpoint["rng"][rank])
+        progress = restore_run(checkpoint, model, optimizer, schedule, checkpoint["rng"][rank])
     elif config.init:
         model.load_state_dict(initial_weights(Path(config.init), model_config, load_checkpoint,
                                               "model"))
@@ -198,13 +196,7 @@ def train(
     weights = LossWeights(config.lambda_w, config.lambda_m, config.loss, config.lambda_action,
                           config.row_relative)
     log = MetricsLog(out, progress.global_step if checkpoint else None, enabled=rank == 0)
-    started = time.perf_counter()
-
-    def write(phase: str, terms: dict[str, float], steps_per_s: float) -> None:
-        timing = {} if phase == "val" else {"lr": optimizer.param_groups[0]["lr"],
-                                            "shapes_per_s": steps_per_s * config.batch_size}
-        log.write({"epoch": progress.epoch, "step": progress.global_step, "phase": phase,
-                   **terms, **timing, "elapsed_s": time.perf_counter() - started})
+    write = phase_writer(log, progress, optimizer, "shapes_per_s", config.batch_size)
 
     def save(path: Path) -> None:
         states = distributed.gather(rng_state(), world)
