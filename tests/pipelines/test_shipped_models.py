@@ -13,6 +13,7 @@ from pipelines.deform.handles import farthest_point_handles
 from pipelines.evaluation.methods import (
     BASELINES,
     SolverSettings,
+    WeightMethod,
     ground_truth_method,
     learned_method,
 )
@@ -27,6 +28,7 @@ from tests.fixtures.heldout import SHAPES, heldout_shape
 from tests.fixtures.heldout_views import VIEWS, heldout_view
 
 LIMIT_BYTES = 25 * 2**20
+SETTINGS = SolverSettings(workers=1)
 
 
 @pytest.mark.parametrize("path", [DEFAULT_RECON, DEFAULT_LAPLACIAN, DEFAULT_CARVING],
@@ -70,16 +72,22 @@ def test_shipped_laplacian_is_calibrated():
 MEASURED = {"subject-0008/pose-00": 0.412, "subject-0012/pose-02": 0.614}
 
 
+def held_out_errors(mesh_id: str, methods: dict[str, WeightMethod]) -> dict[str, float]:
+    """Weight L1 (x100, 16 handles) of each method, given the points only, on a stored
+    held-out shape."""
+    shape = heldout_shape(mesh_id)
+    handles = farthest_point_handles(shape.points, 16, seed=0)
+    truth = ground_truth_method(SETTINGS).prepare(shape)(handles)
+    return {name: weight_l1(truth, method.prepare(shape.points_only())(handles))
+            for name, method in methods.items()}
+
+
 @pytest.mark.parametrize("mesh_id", SHAPES)
 def test_shipped_laplacian_beats_nmlap_on_held_out_bodies(mesh_id: str) -> None:
-    shape = heldout_shape(mesh_id)
-    settings = SolverSettings(workers=1)
-    handles = farthest_point_handles(shape.points, 16, seed=0)
-    truth = ground_truth_method(settings).prepare(shape)(handles)
-    points = shape.points_only()
-    learned = weight_l1(truth, learned_method(DEFAULT_LAPLACIAN, "cpu", settings)
-                        .prepare(points)(handles))
-    nmlap = weight_l1(truth, BASELINES["nmlap"](settings).prepare(points)(handles))
+    errors = held_out_errors(mesh_id, {
+        "learned": learned_method(DEFAULT_LAPLACIAN, "cpu", SETTINGS),
+        "nmlap": BASELINES["nmlap"](SETTINGS)})
+    learned, nmlap = errors["learned"], errors["nmlap"]
     assert learned < 1.15 * MEASURED[mesh_id]
     assert learned < 0.8 * nmlap
 
@@ -92,13 +100,9 @@ CARVING_MEASURED = {"subject-0008/pose-00": 0.115, "subject-0012/pose-02": 0.425
 
 @pytest.mark.parametrize("mesh_id", SHAPES)
 def test_shipped_carving_beats_the_delaunay_baseline_on_held_out_bodies(mesh_id: str) -> None:
-    shape = heldout_shape(mesh_id)
-    settings = SolverSettings(workers=1)
-    handles = farthest_point_handles(shape.points, 16, seed=0)
-    truth = ground_truth_method(settings).prepare(shape)(handles)
-    points = shape.points_only()
-    carved = weight_l1(truth, carving_method(DEFAULT_CARVING, settings).prepare(points)(handles))
-    delaunay = weight_l1(truth, BASELINES["ball_pivoting_delaunay"](settings)
-                         .prepare(points)(handles))
+    errors = held_out_errors(mesh_id, {
+        "carved": carving_method(DEFAULT_CARVING, SETTINGS),
+        "delaunay": BASELINES["ball_pivoting_delaunay"](SETTINGS)})
+    carved, delaunay = errors["carved"], errors["delaunay"]
     assert carved < 1.15 * CARVING_MEASURED[mesh_id]
     assert carved < delaunay
