@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from datagen.cli import STAGES as COMMANDS
+from schemas.conventions import SPLITS
 from schemas.engines import ENGINES
 from schemas.options import OptionFlag
 from schemas.storage import Storage, is_uri
@@ -26,12 +27,13 @@ from schemas.storage import Storage, is_uri
 SOURCES = ("characters", "creatures")
 STAGES = ("supervise", "render")
 # Flags a workflow sets itself: per stage from `seed`, `[splits]`, the engine and the layout.
-RESERVED = {"out", "meshes", "seed", "split_by", "split_fractions", "retry_failed", "quiet"}
+RESERVED = {"out", "meshes", "seed", "split_by", "split_fractions", "only_splits",
+            "retry_failed", "quiet"}
 RAY_KEYS = {"num_cpus": int, "cpus_per_unit": float, "max_retries": int,
             "unit_timeout": float, "in_flight": int}
 TOP_KEYS = {"seed", "engine", "workers", "address", "meshes", "splits", "ray", *SOURCES,
             *STAGES}
-SPLIT_KEYS = {"by": str, "fractions": list}
+SPLIT_KEYS = {"by": str, "fractions": list, "only": list}
 TYPE_NAMES = {int: "an integer", float: "a number", str: "a string", bool: "true or false",
               list: "a list", dict: "a table"}
 
@@ -137,6 +139,12 @@ def _splits(table: dict[str, Any], where: str) -> dict[str, Any]:
             raise WorkflowError(f"{where}: splits.fractions must be three numbers (train, val, "
                                 f"test), got {fractions!r}")
         values["split_fractions"] = tuple(float(v) for v in fractions)
+    if "only" in table:
+        only = _typed(table, "only", list, where, "splits.")
+        if not only or not all(split in SPLITS for split in only):
+            raise WorkflowError(f"{where}: splits.only must list some of {list(SPLITS)}, got "
+                                f"{only!r}")
+        values["only_splits"] = tuple(only)
     return values
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import dataclass, field
 
+from schemas.conventions import SPLITS
 from schemas.engines import add_engine_options
 from schemas.options import add_options, option
 
@@ -22,6 +23,10 @@ class JobOptions:
     split_fractions: tuple[float, float, float] = field(
         default=(0.8, 0.1, 0.1), metadata=option("train, val and test shares",
                                                  metavar=("TRAIN", "VAL", "TEST")))
+    only_splits: tuple[str, ...] = field(default=(), metadata=option(
+        "run only the inputs that these splits get (the assignment a full run makes), e.g. "
+        "test: a benchmark's test shards without tetrahedralizing the train set",
+        choices=SPLITS, metavar="SPLIT", shown_default="every split"))
     retry_failed: bool = field(default=False, metadata=option(
         "recompute committed units that had failures"))
     quiet: bool = field(default=False, metadata=option("no progress bar"))

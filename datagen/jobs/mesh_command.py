@@ -10,7 +10,8 @@ from datagen.geometry.meshes import MESH_EXTENSIONS
 from datagen.jobs.report import failure_lines, shard_lines
 from datagen.jobs.runner import RunSummary, run_stage
 from datagen.jobs.sources import find_meshes
-from datagen.jobs.units import Stage
+from datagen.jobs.splits import item_split
+from datagen.jobs.units import InputItem, Stage
 from schemas.engines import Engine, command_engine
 from schemas.storage import absolute
 
@@ -25,6 +26,14 @@ def print_run_summary(summary: RunSummary, out: str, kinds: tuple[str, ...]) -> 
     print("\n".join(failure_lines(out)))
 
 
+def in_splits(items: list[InputItem], args: argparse.Namespace) -> list[InputItem]:
+    """The inputs whose split (by `--split-by`, `--seed` and `--split-fractions`, as every
+    row's own) is one of `--only-splits`."""
+    fractions = tuple(args.split_fractions)
+    return [item for item in items
+            if item_split(item, args.split_by, args.seed, fractions)[1] in args.only_splits]
+
+
 def run_mesh_stage(stage: Stage, args: argparse.Namespace, engine: Engine | None = None) -> int:
     """Run `stage` on the meshes of `args.meshes` into `args.out` with the shared job flags;
     returns the exit status (2: no meshes, 1: some input failed)."""
@@ -33,6 +42,15 @@ def run_mesh_stage(stage: Stage, args: argparse.Namespace, engine: Engine | None
         print(f"error: no mesh files ({', '.join(MESH_EXTENSIONS)}) under {args.meshes}",
               file=sys.stderr)
         return 2
+    if args.only_splits:
+        found = len(items)
+        items = in_splits(items, args)
+        splits = f"the {' and '.join(args.only_splits)} split{'s' * (len(args.only_splits) > 1)}"
+        if found and not items:
+            print(f"error: none of the {found} meshes under {args.meshes} falls in {splits}; "
+                  "check --seed, --split-by and --split-fractions", file=sys.stderr)
+            return 2
+        print(f"{len(items)} of {found} meshes in {splits}")
     for failure in input_failures:
         print(f"FAILED {failure['source']} [{failure['step']}] {failure['message']}",
               file=sys.stderr)

@@ -175,6 +175,25 @@ def test_rerun_from_cached_tets_is_byte_identical_and_k_makes_new_units(
     assert len(committed_shards(data, "supervision")) == units
 
 
+def test_only_splits_writes_a_full_runs_rows_of_those_splits(supervision_data: Path,
+                                                              tmp_path: Path) -> None:
+    write_good_meshes(tmp_path / "meshes")
+    data = tmp_path / "data"
+    (data / "cache").mkdir(parents=True)
+    (data / "cache" / "tets").symlink_to(supervision_data / "cache" / "tets")
+    done = run_datagen("supervise", "--meshes", str(tmp_path / "meshes"), "--out", str(data),
+                       "--quality", "fast", "--seed", "1", "--split-fractions", "0.6", "0.2",
+                       "0.2", "--only-splits", "val", "test", "--quiet")
+    full = [row for row in rows(supervision_data) if row["split"] in ("val", "test")]
+    assert "2 of 5 meshes in the val and test splits" in done.stdout
+    assert sorted(r["sample_id"] for r in rows(data)) == sorted(r["sample_id"] for r in full)
+    assert {r["split"] for r in rows(data)} == {"val", "test"}
+    none = run_datagen("supervise", "--meshes", str(tmp_path / "meshes"), "--out",
+                       str(tmp_path / "none"), "--split-fractions", "1", "0", "0",
+                       "--only-splits", "test", check=False)
+    assert none.returncode == 2 and "none of the 5 meshes" in none.stderr
+
+
 def test_shards_open_without_project_code(supervision_dir: Path) -> None:
     import duckdb
     import pandas as pd

@@ -38,12 +38,12 @@ def test_the_demo_puts_a_subject_in_every_split() -> None:
 def test_stage_tables_become_the_stage_values(tmp_path: Path) -> None:
     document = {**_base(tmp_path), "render": {"views": 2, "fill": [0.5, 0.8],
                                               "require_watertight": True},
-                "splits": {"by": "stem", "fractions": [0.5, 0.25, 0.25]}}
+                "splits": {"by": "stem", "fractions": [0.5, 0.25, 0.25], "only": ["test"]}}
     workflow = check_workflow(document, tmp_path / "w.toml")
     assert workflow.meshes == (tmp_path / "meshes").resolve() and workflow.source is None
     assert workflow.stages["render"] == {
         "views": 2, "fill": (0.5, 0.8), "require_watertight": True, "seed": 0,
-        "split_by": "stem", "split_fractions": (0.5, 0.25, 0.25)}
+        "split_by": "stem", "split_fractions": (0.5, 0.25, 0.25), "only_splits": ("test",)}
 
 
 @pytest.mark.parametrize(("change", "message"), [
@@ -62,6 +62,7 @@ def test_stage_tables_become_the_stage_values(tmp_path: Path) -> None:
     ({"engine": "spark"}, "engine must be one of local, ray, got 'spark'"),
     ({"ray": {"unit_timeout": "1h"}}, "ray.unit_timeout must be a number, got '1h'"),
     ({"splits": {"fractions": [0.5, 0.5]}}, "splits.fractions must be three numbers"),
+    ({"splits": {"only": ["tset"]}}, "splits.only must list some of ['train', 'val', 'test']"),
     ({"characters": {"subjects": 2}}, "give exactly one mesh source"),
     ({"meshes": "nowhere"}, "meshes: no directory "),
 ])
