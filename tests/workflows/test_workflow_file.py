@@ -20,7 +20,7 @@ def _base(tmp_path: Path) -> dict:
     return {"seed": 0, "meshes": "meshes", "supervise": {"quality": "fast"}}
 
 
-@pytest.mark.parametrize("name", ["demo", "benchmark", "ci"])
+@pytest.mark.parametrize("name", ["demo", "benchmark", "benchmark-test", "ci"])
 def test_the_shipped_workflows_load(name: str) -> None:
     workflow = load_workflow(WORKFLOWS / f"{name}.toml")
     assert workflow.source is not None and "supervise" in workflow.stages
@@ -33,6 +33,13 @@ def test_the_demo_puts_a_subject_in_every_split() -> None:
     splits = {assign_split(f"subject-{s:04d}", workflow.seed, fractions)
               for s in range(values["subjects"])}
     assert command == "characters" and splits == set(SPLITS)
+
+
+def test_the_benchmark_test_workflow_is_the_benchmarks_test_split() -> None:
+    full = load_workflow(WORKFLOWS / "benchmark.toml")
+    test = load_workflow(WORKFLOWS / "benchmark-test.toml")
+    assert test.source == full.source
+    assert test.stages["supervise"] == {**full.stages["supervise"], "only_splits": ("test",)}
 
 
 def test_stage_tables_become_the_stage_values(tmp_path: Path) -> None:
