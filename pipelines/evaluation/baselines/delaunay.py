@@ -26,7 +26,7 @@ from pipelines.evaluation.baselines.surfaces import reconstruct_surface
 # that A has no part without a handle. Edges to a point that no kept tet reaches get L's full
 # scale instead: joined that faintly, such a point's rows of A are about 1e-6 of the rest, and
 # BBW's interior point stalls or leaves it without weight (a carving that dropped half of a
-# box's tets failed so; at full scale it scored 1.9 against the box's true weights).
+# box's tets failed so; at full scale its Weight L1 x100 was 1.9 at 6 handles).
 GRAPH_WEIGHT = 1e-3
 GRAPH_K = 8
 # Tets with less than this fraction of the median volume are flat.
